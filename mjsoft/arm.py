@@ -1,0 +1,294 @@
+"""Arm parameters: one frozen, self-validating object per arm, loaded from models/*.toml.
+
+The same :class:`Arm` feeds the kinematics, the MuJoCo model, the action spec, the controller
+and the hardware limits; nothing downstream re-types a number. Units are SI (m, Pa, kg/m^3).
+Schema and parameter sources: models/README.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+
+import numpy as np
+
+from mjsoft import resources
+from mjsoft.config import Table, read_toml
+from mjsoft.errors import MjsoftError
+
+BASES = ("fixed", "planar")
+SEGMENT_KEYS = ("length", "actuator_radius", "l_min", "l_max", "outer_diameter",
+                "inner_diameter", "chamber_diameter")
+
+
+def _fail(source: str | None, key: str, reason: str) -> MjsoftError:
+    return MjsoftError(reason, file=source, key=key)
+
+
+def _finite(source, key, value, *, positive=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _fail(source, key, f"must be a finite number, got {value!r}")
+    if positive and not value > 0:
+        raise _fail(source, key, f"must be positive, got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Segment:
+    """One section: a hollow elastomer tube with three chambers at 0°, 120°, 240° on radius r."""
+
+    length: float             # L0, m
+    actuator_radius: float    # r, m
+    l_min: float              # chamber length change limits, m
+    l_max: float
+    outer_diameter: float     # m
+    inner_diameter: float     # m
+    chamber_diameter: float   # m
+    key_prefix: str = dataclasses.field(default="segment", compare=False, repr=False)
+
+    def check(self, source: str | None) -> None:
+        k = self.key_prefix
+        for name in ("length", "actuator_radius", "outer_diameter", "chamber_diameter"):
+            _finite(source, f"{k}.{name}", getattr(self, name), positive=True)
+        _finite(source, f"{k}.inner_diameter", self.inner_diameter)
+        _finite(source, f"{k}.l_min", self.l_min)
+        _finite(source, f"{k}.l_max", self.l_max)
+        if self.inner_diameter < 0:
+            raise _fail(source, f"{k}.inner_diameter", f"must not be negative, got {self.inner_diameter!r}")
+        if self.inner_diameter >= self.outer_diameter:
+            raise _fail(source, f"{k}.inner_diameter",
+                        f"must be smaller than outer_diameter ({self.outer_diameter})")
+        if self.l_min >= self.l_max:
+            raise _fail(source, f"{k}.l_min", f"must be below l_max ({self.l_max}), got {self.l_min}")
+        if self.length + self.l_min <= 0:
+            raise _fail(source, f"{k}.l_min",
+                        f"chamber length L0 + l_min must stay positive (L0 = {self.length})")
+        half = self.chamber_diameter / 2
+        if not (self.inner_diameter / 2 <= self.actuator_radius - half
+                and self.actuator_radius + half <= self.outer_diameter / 2):
+            raise _fail(source, f"{k}.actuator_radius",
+                        f"chamber (radius {self.actuator_radius} ± {half}) is not inside the wall "
+                        f"[{self.inner_diameter / 2}, {self.outer_diameter / 2}]")
+
+    @property
+    def l_mid(self) -> float:
+        """Mid-range chamber length change, the redundancy term's target (paper Sec. IV)."""
+        return self.l_min + 0.5 * (self.l_max - self.l_min)
+
+    @property
+    def wall_area(self) -> float:
+        """A_w: cross-section of the tube wall (annulus), m^2."""
+        return math.pi / 4 * (self.outer_diameter**2 - self.inner_diameter**2)
+
+    @property
+    def chamber_area(self) -> float:
+        """Cross-section of one chamber, m^2."""
+        return math.pi / 4 * self.chamber_diameter**2
+
+    @property
+    def second_moment(self) -> float:
+        """Second moment of area I of the tube wall about a diameter, m^4."""
+        return math.pi / 64 * (self.outer_diameter**4 - self.inner_diameter**4)
+
+    @property
+    def polar_moment(self) -> float:
+        """Polar moment J = 2 I of the tube, m^4."""
+        return 2.0 * self.second_moment
+
+    @property
+    def outer_radius(self) -> float:
+        return 0.5 * self.outer_diameter
+
+
+@dataclasses.dataclass(frozen=True)
+class Material:
+    """Isotropic, linear-elastic stand-in for the elastomer."""
+
+    young_modulus: float   # E, Pa
+    density: float         # kg/m^3
+    poisson_ratio: float
+
+    def check(self, source: str | None) -> None:
+        _finite(source, "material.young_modulus", self.young_modulus, positive=True)
+        _finite(source, "material.density", self.density, positive=True)
+        _finite(source, "material.poisson_ratio", self.poisson_ratio)
+        if not 0.0 <= self.poisson_ratio < 0.5:
+            raise _fail(source, "material.poisson_ratio", f"must lie in [0, 0.5), got {self.poisson_ratio}")
+
+    @property
+    def shear_modulus(self) -> float:
+        """G = E / (2 (1 + nu)), Pa."""
+        return self.young_modulus / (2.0 * (1.0 + self.poisson_ratio))
+
+
+@dataclasses.dataclass(frozen=True)
+class Actuation:
+    """How chambers are fed: chambers per pressure channel and the regulators' pressure ceiling."""
+
+    chambers_per_actuator: int = 1      # the prototype feeds each chamber *pair* from one regulator
+    pressure_max: float | None = None   # Pa, hard ceiling; None: the paper's map at l_max
+
+    def check(self, source: str | None) -> None:
+        if (isinstance(self.chambers_per_actuator, bool) or not isinstance(self.chambers_per_actuator, int)
+                or self.chambers_per_actuator < 1):
+            raise _fail(source, "actuation.chambers_per_actuator",
+                        f"must be a positive integer, got {self.chambers_per_actuator!r}")
+        if self.pressure_max is not None:
+            _finite(source, "actuation.pressure_max", self.pressure_max, positive=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class Arm:
+    """A multi-segment soft continuum arm. Chamber order: (l_11, l_12, l_13, l_21, ...)."""
+
+    name: str
+    segments: tuple[Segment, ...]
+    material: Material
+    base: str = "fixed"
+    actuation: Actuation = Actuation()
+    source: str | None = dataclasses.field(default=None, compare=False)
+
+    def __post_init__(self):
+        src = self.source
+        if not isinstance(self.name, str) or not self.name:
+            raise _fail(src, "name", "must be a non-empty string")
+        if self.base not in BASES:
+            raise _fail(src, "base", f"must be one of {', '.join(BASES)}; got {self.base!r}")
+        if not self.segments:
+            raise _fail(src, "segments", "an arm needs at least one segment")
+        object.__setattr__(self, "segments", tuple(self.segments))
+        for seg in self.segments:
+            seg.check(src)
+        self.material.check(src)
+        self.actuation.check(src)
+
+    # --- sizes ------------------------------------------------------------------------------
+    @property
+    def n_segments(self) -> int:
+        return len(self.segments)
+
+    @property
+    def n_chambers(self) -> int:
+        """3N chamber length changes."""
+        return 3 * len(self.segments)
+
+    @property
+    def planar(self) -> bool:
+        return self.base == "planar"
+
+    @property
+    def n_action(self) -> int:
+        """Action size: the two base coordinates first (planar base), then the 3N chambers."""
+        return self.n_chambers + (2 if self.planar else 0)
+
+    # --- per-segment arrays (fresh copies: the object stays immutable) ------------------------
+    @property
+    def L0(self) -> np.ndarray:
+        return np.array([s.length for s in self.segments])
+
+    @property
+    def r(self) -> np.ndarray:
+        return np.array([s.actuator_radius for s in self.segments])
+
+    @property
+    def total_length(self) -> float:
+        """Rest length of the backbone, sum of L0, m."""
+        return float(sum(s.length for s in self.segments))
+
+    @property
+    def q_min(self) -> np.ndarray:
+        """Lower chamber limits, shape (3N,)."""
+        return np.repeat([s.l_min for s in self.segments], 3)
+
+    @property
+    def q_max(self) -> np.ndarray:
+        """Upper chamber limits, shape (3N,)."""
+        return np.repeat([s.l_max for s in self.segments], 3)
+
+    @property
+    def l_mid(self) -> np.ndarray:
+        """Mid-range chamber lengths, shape (3N,)."""
+        return np.repeat([s.l_mid for s in self.segments], 3)
+
+    @property
+    def actuator_area(self) -> np.ndarray:
+        """Area A pushed by one pressure channel per segment (chambers per channel × chamber area), (N,)."""
+        return np.array([s.chamber_area for s in self.segments]) * self.actuation.chambers_per_actuator
+
+    @property
+    def pressure_gain(self) -> np.ndarray:
+        """The paper's linear map gain E·A_w/(A·L0) per chamber, Pa/m, shape (3N,) (Sec. IV)."""
+        g = [self.material.young_modulus * s.wall_area / (a * s.length)
+             for s, a in zip(self.segments, self.actuator_area)]
+        return np.repeat(g, 3)
+
+    @property
+    def pressure_max(self) -> float:
+        """Hard pressure ceiling, Pa: the file's value, else the paper's map at the largest l_max."""
+        if self.actuation.pressure_max is not None:
+            return float(self.actuation.pressure_max)
+        return float(np.max(self.pressure_gain * np.maximum(self.q_max, 0.0)))
+
+    def with_base(self, base: str) -> "Arm":
+        """The same arm on another base ("fixed" | "planar")."""
+        return dataclasses.replace(self, base=base)
+
+
+def arm_from_dict(data: dict, source: str | None = None) -> Arm:
+    """Build an :class:`Arm` from the parsed TOML schema of models/README.md."""
+    top = Table(data, source)
+    name = top.string("name")
+    n = top.number("segments", integer=True, positive=True)
+    base = top.string("base", "fixed", choices=BASES)
+    seg_t = top.table("segment", required=True)
+    common = {k: seg_t.number(k) for k in SEGMENT_KEYS}
+    seg_t.done()
+    overrides: dict[int, dict] = {}
+    for t in top.tables("segment_overrides"):
+        idx = t.number("index", integer=True)
+        if not 1 <= idx <= n:
+            raise t.error("index", f"must be a segment number in 1..{n}, got {idx}")
+        if idx in overrides:
+            raise t.error("index", f"segment {idx} is overridden twice")
+        overrides[idx] = {k: t.number(k) for k in SEGMENT_KEYS if t.has(k)} | {"_prefix": t.prefix}
+        t.done()
+    segments = []
+    for i in range(1, n + 1):
+        values = dict(common)
+        prefix = "segment"
+        if i in overrides:
+            prefix = overrides[i].pop("_prefix")
+            values.update(overrides[i])
+        segments.append(Segment(**values, key_prefix=prefix))
+    mat_t = top.table("material", required=True)
+    material = Material(young_modulus=mat_t.number("young_modulus"), density=mat_t.number("density"),
+                        poisson_ratio=mat_t.number("poisson_ratio"))
+    mat_t.done()
+    act_t = top.table("actuation")
+    actuation = Actuation(chambers_per_actuator=act_t.number("chambers_per_actuator", 1, integer=True),
+                          pressure_max=act_t.number("pressure_max", None, positive=True))
+    act_t.done()
+    top.done()
+    return Arm(name=name, segments=tuple(segments), material=material, base=base,
+               actuation=actuation, source=source)
+
+
+def load_arm(name_or_path: str | pathlib.Path) -> Arm:
+    """Load a shipped arm by name (``"sim3"``, ``"proto2"``) or any arm TOML file by path.
+
+    Raises:
+        MjsoftError: unknown name, unreadable file, or any invalid key (file, key and reason).
+    """
+    if isinstance(name_or_path, Arm):
+        return name_or_path
+    path = resources.resolve(name_or_path, resources.models_dir())
+    if path is None:
+        names = ", ".join(resources.available(resources.models_dir()))
+        raise MjsoftError(f"no such arm (shipped: {names}; or give a path to a .toml file)",
+                          file=str(name_or_path))
+    return arm_from_dict(read_toml(path), source=str(path))
+
+
+def available_arms() -> list[str]:
+    """Names of the arms in models/."""
+    return resources.available(resources.models_dir())

@@ -1,0 +1,39 @@
+"""Locate the arm and task definitions that ship inside the package (importlib.resources)."""
+
+from __future__ import annotations
+
+import importlib.resources
+import pathlib
+
+
+def _data_dir(name: str) -> pathlib.Path:
+    # Installed wheel: models/ and tasks/ are force-included as mjsoft/_data/<name>.
+    packaged = importlib.resources.files("mjsoft") / "_data" / name
+    if packaged.is_dir():
+        return pathlib.Path(str(packaged))
+    # Source checkout / editable install: the repository's top-level folders.
+    return pathlib.Path(__file__).resolve().parent.parent / name
+
+
+def models_dir() -> pathlib.Path:
+    """Folder that holds the shipped arm definitions (``*.toml``)."""
+    return _data_dir("models")
+
+
+def tasks_dir() -> pathlib.Path:
+    """Folder that holds the shipped task definitions (``*.toml``)."""
+    return _data_dir("tasks")
+
+
+def resolve(name_or_path: str | pathlib.Path, folder: pathlib.Path) -> pathlib.Path | None:
+    """A shipped name (``sim3``) or a path to a TOML file; None when neither exists."""
+    p = pathlib.Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return p if p.is_file() else None
+    candidate = folder / f"{name_or_path}.toml"
+    return candidate if candidate.is_file() else None
+
+
+def available(folder: pathlib.Path) -> list[str]:
+    """Names of the shipped definitions in ``folder``."""
+    return sorted(p.stem for p in folder.glob("*.toml"))

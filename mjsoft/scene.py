@@ -1,0 +1,40 @@
+"""What surrounds the arm: obstacles and the goal. Plain data; the model builder turns it into MJCF.
+
+Task files (tasks/*.toml) are read into a :class:`Scene` by :mod:`mjsoft.tasks`; the policy never
+sees this object (it only senses closest points, see :mod:`mjsoft.sensing`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+SHAPES = ("box", "sphere", "capsule", "cylinder")
+# MuJoCo half-size entries each shape uses.
+SIZE_LEN = {"box": 3, "sphere": 1, "capsule": 2, "cylinder": 2}
+
+
+@dataclasses.dataclass(frozen=True)
+class Obstacle:
+    """One static obstacle. ``size`` holds MuJoCo half-sizes; ``euler`` is MuJoCo's default
+    convention (eulerseq "xyz", rotating axes), rad."""
+
+    shape: str
+    position: tuple[float, float, float]
+    size: tuple[float, ...]
+    euler: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        if self.shape not in SHAPES:
+            raise ValueError(f"obstacle shape must be one of {SHAPES}, got {self.shape!r}")
+        if len(self.size) != SIZE_LEN[self.shape]:
+            raise ValueError(f"a {self.shape} takes {SIZE_LEN[self.shape]} half-sizes, got {len(self.size)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """Obstacles, goal marker and floor around an arm whose base sits at the origin, pointing +z."""
+
+    obstacles: tuple[Obstacle, ...] = ()
+    goal: tuple[float, float, float] | None = None
+    goal_tolerance: float = 0.005
+    floor: bool = True
