@@ -320,3 +320,16 @@ def pressure_from_length(arm, q) -> np.ndarray:
 def length_from_pressure(arm, p) -> np.ndarray:
     """Inverse of :func:`pressure_from_length`: l_ij = A·L0/(E·A_w)·p_ij, m, shape (3N,)."""
     return np.asarray(p, dtype=float) / arm.pressure_gain
+
+
+def active_points(arm, per_segment: int = 3) -> list[tuple[int, float]]:
+    """The paper's body "active points": ``per_segment`` points spread uniformly on every section
+    (xi = k/m, k = 1..m), without the tip itself (Sec. V-A; a tip that is also a body point makes
+    a spurious second tip task, ../shared/design/mfi_notes.md item 11).
+
+    Returns a list of (section, xi), 1-based sections, base to tip.
+    """
+    if per_segment < 1:
+        raise ValueError(f"per_segment must be >= 1, got {per_segment}")
+    pts = [(i, k / per_segment) for i in range(1, arm.n_segments + 1) for k in range(1, per_segment + 1)]
+    return pts[:-1]
