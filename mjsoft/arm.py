@@ -8,6 +8,7 @@ Schema and parameter sources: models/README.md.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import pathlib
 
@@ -181,6 +182,12 @@ class Arm:
         """Action size: the two base coordinates first (planar base), then the 3N chambers."""
         return self.n_chambers + (2 if self.planar else 0)
 
+    @functools.cached_property
+    def kinematic_constants(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(L0 per segment, r per segment) as tuples of floats, cached for the kinematics' hot path."""
+        return (tuple(float(s.length) for s in self.segments),
+                tuple(float(s.actuator_radius) for s in self.segments))
+
     # --- per-segment arrays (fresh copies: the object stays immutable) ------------------------
     @property
     def L0(self) -> np.ndarray:
@@ -229,7 +236,7 @@ class Arm:
             return float(self.actuation.pressure_max)
         return float(np.max(self.pressure_gain * np.maximum(self.q_max, 0.0)))
 
-    def with_base(self, base: str) -> "Arm":
+    def with_base(self, base: str) -> Arm:
         """The same arm on another base ("fixed" | "planar")."""
         return dataclasses.replace(self, base=base)
 

@@ -112,13 +112,13 @@ class Table:
             raise self.error(name, "must not hold negative numbers")
         return tuple(float(v) for v in value)
 
-    def table(self, name: str, *, required: bool = False) -> "Table":
+    def table(self, name: str, *, required: bool = False) -> Table:
         value = self.raw(name, {} if not required else ..., required=required)
         if not isinstance(value, dict):
             raise self.error(name, "must be a table")
         return Table(value, self.file, self.key(name))
 
-    def tables(self, name: str) -> list["Table"]:
+    def tables(self, name: str) -> list[Table]:
         value = self.raw(name, [])
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise self.error(name, "must be an array of tables ([[...]])")

@@ -26,10 +26,6 @@ import numpy as np
 
 _SQRT3 = math.sqrt(3.0)
 _EYE = np.eye(3)
-# Series coefficients for S'(sigma), C'(sigma) below |alpha| = 0.5 (spec §3.1), 11 terms.
-_K = np.arange(1, 12)
-_DS_COEF = np.array([(-1) ** k * k / math.factorial(2 * k + 1) for k in _K])
-_DC_COEF = np.array([(-1) ** k * k / math.factorial(2 * k + 2) for k in _K])
 _SERIES_SWITCH = 0.5
 
 
@@ -71,59 +67,82 @@ def curve_parameters(l, L0: float, r: float) -> dict:
             "radius": s / phi if phi > 0 else math.inf}
 
 
-def _exact_terms(l: np.ndarray, xi: np.ndarray, L0: np.ndarray, r: np.ndarray, derivs: bool):
-    """Batched exact section transform (spec §2.3) and, optionally, its l-derivatives (spec §5.1).
+# Series in sigma = alpha² used below alpha = 0.5 (sigma < 0.25; 8 terms reach 1e-17):
+# S = Σ (-1)^k σ^k/(2k+1)!,  C = Σ (-1)^k σ^k/(2k+2)!,  D = (1 - S)/σ = Σ (-1)^k σ^k/(2k+3)!,
+# S' = dS/dσ = Σ (-1)^(k+1) (k+1) σ^k/(2k+3)!,  C' = dC/dσ = Σ (-1)^(k+1) (k+1) σ^k/(2k+4)!.
+_SS = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(8))
+_SC = tuple((-1) ** k / math.factorial(2 * k + 2) for k in range(8))
+_SD = tuple((-1) ** k / math.factorial(2 * k + 3) for k in range(8))
+_SDS = tuple((-1) ** (k + 1) * (k + 1) / math.factorial(2 * k + 3) for k in range(8))
+_SDC = tuple((-1) ** (k + 1) * (k + 1) / math.factorial(2 * k + 4) for k in range(8))
 
-    Args: l (B, 3), xi (B,), L0 (B,), r (B,).
-    Returns: R (B,3,3), p (B,3) and, with ``derivs``, dp (B,3,3) with dp[:, :, j] = ∂p/∂l_j and
-    w (B,3,3) with w[:, :, j] the local spatial angular velocity per unit l_j, vee(∂R/∂l_j Rᵀ).
+
+def _horner(c: tuple, x: float) -> float:
+    """c[0] + x (c[1] + x (c[2] + ...)) for the 8-term series above."""
+    return c[0] + x * (c[1] + x * (c[2] + x * (c[3] + x * (c[4] + x * (c[5] + x * (c[6] + x * c[7]))))))
+
+
+def _local_terms(l1: float, l2: float, l3: float, xi: float, L0: float, r: float) -> tuple:
+    """One section's exact transform and l-derivatives at xi, as 30 floats (spec §2.3, §3.1, §5.1).
+
+    Layout: R (9, row-major), p (3), dp (9: dp[row, j] = ∂p_row/∂l_j), w (9: w[row, j] is the local
+    spatial angular velocity per unit l_j, vee(∂R/∂l_j Rᵀ)). Plain floats: at this size CPython
+    arithmetic beats numpy's per-call overhead by an order of magnitude.
     """
-    u = (l[:, 1] + l[:, 2] - 2.0 * l[:, 0]) / (3.0 * r)
-    v = (l[:, 2] - l[:, 1]) / (_SQRT3 * r)
-    s = L0 + l.sum(axis=1) / 3.0
-    sigma = xi * xi * (u * u + v * v)
-    alpha = np.sqrt(sigma)
-    S = np.sinc(alpha / np.pi)
-    C = 0.5 * np.sinc(alpha / (2.0 * np.pi)) ** 2
-    W = np.zeros((len(u), 3, 3))
-    W[:, 0, 2], W[:, 1, 2] = xi * u, xi * v
-    W[:, 2, 0], W[:, 2, 1] = -xi * u, -xi * v
-    W2 = W @ W
-    R = _EYE + S[:, None, None] * W + C[:, None, None] * W2
-    p = (s * xi)[:, None] * np.stack([xi * u * C, xi * v * C, S], axis=1)
+    u = (l2 + l3 - 2.0 * l1) / (3.0 * r)
+    v = (l3 - l2) / (_SQRT3 * r)
+    s = L0 + (l1 + l2 + l3) / 3.0
+    xu, xv = xi * u, xi * v
+    sg = xu * xu + xv * xv            # sigma = alpha²
+    a = math.sqrt(sg)
+    if a < _SERIES_SWITCH:            # series: exact at 0, no cancellation (Horner, 8 terms)
+        S = _horner(_SS, sg)
+        C = _horner(_SC, sg)
+        dS = _horner(_SDS, sg)
+        dC = _horner(_SDC, sg)
+        D = _horner(_SD, sg)
+    else:
+        sa, ca = math.sin(a), math.cos(a)
+        S = sa / a
+        C = (1.0 - ca) / sg
+        dS = (a * ca - sa) / (2.0 * sg * a)
+        dC = (a * sa - 2.0 * (1.0 - ca)) / (2.0 * sg * sg)
+        D = (a - sa) / (sg * a)
+    # R = I + S W + C W², W = hat(omega), omega = xi (-v, u, 0), W² = omega omega^T - sigma I.
+    cs = 1.0 - C * sg
+    sx = s * xi
+    p0, p1, p2 = sx * xu * C, sx * xv * C, sx * S
+    # ∂p/∂(u, v, s), then the linear map M = ∂(u, v, s)/∂l.
+    x2 = xi * xi
+    su, sv = 2.0 * x2 * u, 2.0 * x2 * v
+    du0, du1, du2 = sx * xi * (C + u * dC * su), sx * xv * dC * su, sx * dS * su
+    dv0, dv1, dv2 = sx * xu * dC * sv, sx * xi * (C + v * dC * sv), sx * dS * sv
+    m0, m1, mv = -2.0 / (3.0 * r), 1.0 / (3.0 * r), 1.0 / (_SQRT3 * r)
+    t0, t1, t2 = p0 / (3.0 * s), p1 / (3.0 * s), p2 / (3.0 * s)
+    # Angular: ∂R/∂y Rᵀ = hat(J_l ∂omega/∂y), left Jacobian J_l = I + C W + D W².
+    wu0, wu1, wu2 = -xi * D * xv * xu, xi * (1.0 + D * (xu * xu - sg)), -xi * C * xv
+    wv0, wv1, wv2 = -xi * (1.0 + D * (xv * xv - sg)), xi * D * xu * xv, xi * C * xu
+    return (cs + C * xv * xv, -C * xv * xu, S * xu,
+            -C * xu * xv, cs + C * xu * xu, S * xv,
+            -S * xu, -S * xv, cs,
+            p0, p1, p2,
+            du0 * m0 + t0, du0 * m1 - dv0 * mv + t0, du0 * m1 + dv0 * mv + t0,
+            du1 * m0 + t1, du1 * m1 - dv1 * mv + t1, du1 * m1 + dv1 * mv + t1,
+            du2 * m0 + t2, du2 * m1 - dv2 * mv + t2, du2 * m1 + dv2 * mv + t2,
+            wu0 * m0, wu0 * m1 - wv0 * mv, wu0 * m1 + wv0 * mv,
+            wu1 * m0, wu1 * m1 - wv1 * mv, wu1 * m1 + wv1 * mv,
+            wu2 * m0, wu2 * m1 - wv2 * mv, wu2 * m1 + wv2 * mv)
+
+
+def _exact_terms(l: np.ndarray, xi: np.ndarray, L0: np.ndarray, r: np.ndarray, derivs: bool):
+    """Batched exact section terms: R (B,3,3), p (B,3) and, with ``derivs``, dp (B,3,3), w (B,3,3)."""
+    loc = np.array([_local_terms(*li, x, L, rr) for li, x, L, rr in
+                    zip(l.tolist(), np.broadcast_to(xi, len(l)).tolist(), L0.tolist(), r.tolist())])
+    B = len(loc)
+    R, p = loc[:, :9].reshape(B, 3, 3), loc[:, 9:12]
     if not derivs:
         return R, p
-    # S'(sigma), C'(sigma): closed form away from 0, series near 0 (both cancellation-free).
-    small = alpha < _SERIES_SWITCH
-    powers = sigma[:, None] ** (_K - 1)
-    dS = np.where(small, powers @ _DS_COEF, 0.0)
-    dC = np.where(small, powers @ _DC_COEF, 0.0)
-    big = ~small
-    if big.any():
-        a = alpha[big]
-        ca, sa = np.cos(a), np.sin(a)
-        dS[big] = (a * ca - sa) / (2.0 * a**3)
-        dC[big] = (a * sa - 2.0 * (1.0 - ca)) / (2.0 * a**4)
-    Wu = np.zeros_like(W)
-    Wu[:, 0, 2], Wu[:, 2, 0] = xi, -xi
-    Wv = np.zeros_like(W)
-    Wv[:, 1, 2], Wv[:, 2, 1] = xi, -xi
-    x2 = xi * xi
-    su, sv = 2.0 * x2 * u, 2.0 * x2 * v          # ∂sigma/∂u, ∂sigma/∂v
-    b = lambda a: a[:, None, None]  # noqa: E731  (broadcast a (B,) over 3x3)
-    dRu = b(dS * su) * W + b(S) * Wu + b(dC * su) * W2 + b(C) * (Wu @ W + W @ Wu)
-    dRv = b(dS * sv) * W + b(S) * Wv + b(dC * sv) * W2 + b(C) * (Wv @ W + W @ Wv)
-    sx = s * xi
-    dpu = sx[:, None] * np.stack([xi * (C + u * dC * su), xi * v * dC * su, dS * su], axis=1)
-    dpv = sx[:, None] * np.stack([xi * u * dC * sv, xi * (C + v * dC * sv), dS * sv], axis=1)
-    dps = xi[:, None] * np.stack([xi * u * C, xi * v * C, S], axis=1)
-    M = _lengths_to_y_matrix(r)
-    dp_dy = np.stack([dpu, dpv, dps], axis=2)                     # (B, 3, 3): columns u, v, s
-    dp = dp_dy @ M
-    Rt = np.swapaxes(R, 1, 2)
-    w_dy = np.stack([_vee(dRu @ Rt), _vee(dRv @ Rt)], axis=2)     # (B, 3, 2): columns u, v
-    w = w_dy @ M[:, :2, :]
-    return R, p, dp, w
+    return R, p, loc[:, 12:21].reshape(B, 3, 3), loc[:, 21:30].reshape(B, 3, 3)
 
 
 def _series_terms(l: np.ndarray, xi: np.ndarray, L0: np.ndarray, r: np.ndarray, order: int):
@@ -215,6 +234,13 @@ def point_transform(arm, q, section: int, xi: float, base_xy=None, order: int | 
     return T
 
 
+# hat(d).ravel() = d @ _HAT_BASIS: the skew matrix of Eq. (6) as one linear map.
+_HAT_BASIS = np.zeros((3, 9))
+_HAT_BASIS[2, 1], _HAT_BASIS[1, 2], _HAT_BASIS[2, 3] = -1.0, 1.0, 1.0
+_HAT_BASIS[0, 5], _HAT_BASIS[1, 6], _HAT_BASIS[0, 7] = -1.0, -1.0, 1.0
+_ARANGE = np.arange(64)
+
+
 def points_and_jacobians(arm, q, points, base_xy=None):
     """Positions and analytic Jacobians of many backbone points in one pass (spec §5.2).
 
@@ -225,53 +251,65 @@ def points_and_jacobians(arm, q, points, base_xy=None):
     Returns:
         (pos (K, 3), J_pos (K, 3, n), J_ang (K, 3, n), R (K, 3, 3)) with n = 3N (+2 with a base).
     """
-    ql = _split(arm, q)
-    N = arm.n_segments
-    L0, r = arm.L0, arm.r
-    sec = np.array([int(s) for s, _ in points])
-    xi = np.array([float(x) for _, x in points])
-    if np.any(sec < 1) or np.any(sec > N) or np.any(xi < 0) or np.any(xi > 1):
-        raise ValueError(f"points must be (section in 1..{N}, xi in [0, 1])")
-    # One batched evaluation: every full section (xi = 1), then each point's own section at xi.
-    lb = np.concatenate([ql, ql[sec - 1]])
-    xb = np.concatenate([np.ones(N), xi])
-    R, p, dp, w = _exact_terms(lb, xb, np.concatenate([L0, L0[sec - 1]]),
-                               np.concatenate([r, r[sec - 1]]), True)
-    # Section base frames in the world: Rb[i], ob[i] = frame of P_{i} (P_0 = base).
-    Rb = np.empty((N + 1, 3, 3))
-    ob = np.empty((N + 1, 3))
-    Rb[0] = _EYE
-    ob[0] = (base_xy[0], base_xy[1], 0.0) if base_xy is not None else 0.0
-    for i in range(N):
-        ob[i + 1] = ob[i] + Rb[i] @ p[i]
-        Rb[i + 1] = Rb[i] @ R[i]
-    A = Rb[:N] @ dp[:N]          # world-frame ∂p_i/∂l at each section's own tip, (N, 3, 3)
-    Om = Rb[:N] @ w[:N]          # world-frame angular velocity per unit l, (N, 3, 3)
+    ql = _split(arm, q).tolist()
+    L0, r = arm.kinematic_constants
+    N = len(L0)
     K = len(points)
+    sec = np.empty(K, dtype=int)
+    own = np.empty(K, dtype=int)          # row of each point's own-section terms in `flat`
+    flat = []
+    for i in range(N):
+        flat.extend(_local_terms(*ql[i], 1.0, L0[i], r[i]))
+    B = N
+    for k, (s_, x_) in enumerate(points):
+        s_, x_ = int(s_), float(x_)
+        if not (1 <= s_ <= N and 0.0 <= x_ <= 1.0):
+            raise ValueError(f"points must be (section in 1..{N}, xi in [0, 1]), got ({s_}, {x_})")
+        sec[k] = s_ - 1
+        if x_ == 1.0:
+            own[k] = s_ - 1
+        else:
+            own[k] = B
+            B += 1
+            flat.extend(_local_terms(*ql[s_ - 1], x_, L0[s_ - 1], r[s_ - 1]))
+    loc = np.fromiter(flat, float, 30 * B).reshape(B, 30)
+    R = loc[:, :9].reshape(B, 3, 3)
+    p = loc[:, 9:12]
+    dp = loc[:, 12:21].reshape(B, 3, 3)
+    w = loc[:, 21:30].reshape(B, 3, 3)
+    # Section base frames in the world, P_0 = base: Rb[i], ob[i].
+    Rl, pl = list(R[:N]), list(p[:N])
+    Rb_l = [_EYE]
+    ob_l = [np.array((base_xy[0], base_xy[1], 0.0)) if base_xy is not None else np.zeros(3)]
+    for i in range(N):
+        ob_l.append(ob_l[i] + Rb_l[i] @ pl[i])
+        Rb_l.append(Rb_l[i] @ Rl[i])
+    Rb, ob = np.array(Rb_l), np.array(ob_l)
+    Rs = Rb[sec]                                               # base frame of each point's section
+    pos = ob[sec] + (Rs @ p[own][:, :, None])[:, :, 0]
+    # Section i up to the point: ∂p_t/∂l_ij = A_ij + ω_ij × (p_t − o_i), o_i the tip of section i.
+    A = Rb[:N] @ dp[:N]                                        # (N, 3, 3) world ∂p_i/∂l_i
+    Om = Rb[:N] @ w[:N]                                        # (N, 3, 3) world angular rates
+    d = pos[:, None, :] - ob[None, 1:, :]                      # (K, N, 3)
+    blocks_p = A - (d @ _HAT_BASIS).reshape(K, N, 3, 3) @ Om    # ω × d = −hat(d) ω
+    blocks_a = Om[None]
+    later = _ARANGE[:N] > sec[:, None]                        # sections beyond the point: zero
+    inner = own >= N                                           # points inside a section (xi < 1)
+    if later.any() or inner.any():
+        blocks_a = np.where(later[:, :, None, None], 0.0, blocks_a)
+        blocks_p[later] = 0.0
+        ki = np.nonzero(inner)[0]
+        blocks_p[ki, sec[ki]] = Rs[ki] @ dp[own[ki]]           # own section, evaluated at xi
+        blocks_a[ki, sec[ki]] = Rs[ki] @ w[own[ki]]
     off = 2 if base_xy is not None else 0
-    n = 3 * N + off
-    Jp = np.zeros((K, 3, n))
-    Ja = np.zeros((K, 3, n))
-    pos = np.empty((K, 3))
-    Rout = np.empty((K, 3, 3))
-    for k in range(K):
-        s = sec[k] - 1
-        Rs = Rb[s]
-        pt = ob[s] + Rs @ p[N + k]
-        pos[k] = pt
-        Rout[k] = Rs @ R[N + k]
-        if s:
-            # Earlier sections: ∂p_t/∂l_ij = A_ij + ω_ij × (p_t − o_i), Ja columns ω_ij.
-            d = pt - ob[1 : s + 1]                               # (s, 3)
-            cols = A[:s] + np.cross(Om[:s], d[:, :, None], axisa=1, axisb=1, axisc=1)
-            Jp[k, :, off : off + 3 * s] = np.moveaxis(cols, 0, 1).reshape(3, 3 * s)
-            Ja[k, :, off : off + 3 * s] = np.moveaxis(Om[:s], 0, 1).reshape(3, 3 * s)
-        Jp[k, :, off + 3 * s : off + 3 * s + 3] = Rs @ dp[N + k]
-        Ja[k, :, off + 3 * s : off + 3 * s + 3] = Rs @ w[N + k]
+    Jp = np.zeros((K, 3, 3 * N + off))
+    Ja = np.zeros((K, 3, 3 * N + off))
+    Jp[:, :, off:] = blocks_p.transpose(0, 2, 1, 3).reshape(K, 3, 3 * N)
+    Ja[:, :, off:] = blocks_a.transpose(0, 2, 1, 3).reshape(-1, 3, 3 * N)
     if off:
         Jp[:, 0, 0] = 1.0
         Jp[:, 1, 1] = 1.0
-    return pos, Jp, Ja, Rout
+    return pos, Jp, Ja, Rs @ R[own]
 
 
 def point_jacobians(arm, q, section: int, xi: float, base_xy=None):

@@ -1,0 +1,9 @@
+"""Shared test fixtures. MUJOCO_GL must be set before mujoco is imported anywhere."""
+
+import os
+import pathlib
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+SPEC_DIR = REPO.parent / "shared" / "spec"

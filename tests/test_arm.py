@@ -1,0 +1,122 @@
+"""Arm definitions: shipped arms load, every kind of bad file is one clear MjsoftError."""
+
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from mjsoft import MjsoftError, available_arms, load_arm
+from mjsoft.cli import main
+
+GOOD = """\
+name = "my_arm"
+segments = 3
+base = "fixed"
+[segment]
+length = 0.15
+actuator_radius = 0.009
+l_min = 0.0
+l_max = 0.044
+outer_diameter = 0.023
+inner_diameter = 0.009
+chamber_diameter = 0.0045
+[material]
+young_modulus = 5e6
+density = 1070.0
+poisson_ratio = 0.49
+"""
+
+
+def write(tmp_path, text, name="arm.toml"):
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def test_shipped_arms():
+    assert {"sim3", "proto2"} <= set(available_arms())
+    sim3, proto2 = load_arm("sim3"), load_arm("proto2")
+    assert sim3.n_segments == 3 and sim3.n_chambers == 9 and sim3.total_length == pytest.approx(0.45)
+    assert proto2.n_segments == 2 and proto2.actuation.chambers_per_actuator == 2
+    np.testing.assert_allclose(proto2.L0, [0.047, 0.047])
+    assert proto2.segments[0].outer_diameter == 0.023
+
+
+def test_frozen_and_derived():
+    arm = load_arm("sim3")
+    with pytest.raises(AttributeError):
+        arm.name = "x"
+    planar = arm.with_base("planar")
+    assert planar.n_action == 11 and arm.n_action == 9
+    np.testing.assert_allclose(arm.l_mid, 0.022)
+    seg = arm.segments[0]
+    assert seg.wall_area == pytest.approx(np.pi / 4 * (0.023**2 - 0.009**2))
+
+
+def test_sim3_stands_under_gravity():
+    # Greenhill: a tube buckles under its own weight beyond L_c = (7.837 EI / (rho g A))^(1/3).
+    arm = load_arm("sim3")
+    seg = arm.segments[0]
+    Lc = (7.837 * arm.material.young_modulus * seg.second_moment
+          / (arm.material.density * 9.81 * seg.wall_area)) ** (1 / 3)
+    assert Lc > arm.total_length
+
+
+def test_overrides(tmp_path):
+    p = write(tmp_path, GOOD + "[[segment_overrides]]\nindex = 3\nlength = 0.1\nl_max = 0.03\n")
+    arm = load_arm(p)
+    np.testing.assert_allclose(arm.L0, [0.15, 0.15, 0.1])
+    np.testing.assert_allclose(arm.q_max[-3:], 0.03)
+
+
+BAD = [
+    ("", "name", "missing"),
+    ('name = "x"\n', "segments", "missing"),
+    (GOOD.replace("length = 0.15", "lenght = 0.15"), "segment.length", "missing"),
+    (GOOD + "colour = 'red'\n", "material.colour", "unknown key"),
+    ("colour = 'red'\n" + GOOD, "colour", "unknown key"),
+    (GOOD.replace("segments = 3", 'segments = "3"'), "segments", "integer"),
+    (GOOD.replace("length = 0.15", "length = -0.15"), "segment.length", "positive"),
+    (GOOD.replace("l_min = 0.0", "l_min = 0.05"), "segment.l_min", "below l_max"),
+    (GOOD.replace("actuator_radius = 0.009", "actuator_radius = 0.011"), "segment.actuator_radius", "wall"),
+    (GOOD.replace("young_modulus = 5e6", "young_modulus = nan"), "material.young_modulus", "finite"),
+    (GOOD.replace("density = 1070.0", "density = inf"), "material.density", "finite"),
+    (GOOD.replace('base = "fixed"', 'base = "wheeled"'), "base", "one of"),
+    (GOOD.replace("poisson_ratio = 0.49", "poisson_ratio = 0.7"), "material.poisson_ratio", "[0, 0.5)"),
+    (GOOD.replace("inner_diameter = 0.009", "inner_diameter = 0.03"), "segment.inner_diameter", "smaller"),
+    (GOOD + "[[segment_overrides]]\nindex = 5\n", "segment_overrides[0].index", "1..3"),
+    (GOOD + "[[segment_overrides]]\nindex = 1\nl_max = -1.0\n", "segment_overrides[0].l_min", "below"),
+    ("name = [\n", None, "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text,key,reason", BAD)
+def test_bad_files(tmp_path, text, key, reason):
+    p = write(tmp_path, text)
+    with pytest.raises(MjsoftError) as info:
+        load_arm(p)
+    msg = str(info.value)
+    assert str(p) in msg and reason in msg
+    if key:
+        assert f"'{key}'" in msg
+    assert "\n" not in msg
+
+
+def test_unknown_name():
+    with pytest.raises(MjsoftError, match="no such arm"):
+        load_arm("nonexistent_arm")
+
+
+def test_cli_bad_file_one_line_exit_2(tmp_path, capsys):
+    p = write(tmp_path, GOOD.replace("l_max = 0.044", "l_max = -0.044"))
+    assert main(["arm", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "segment.l_min" in err and "Traceback" not in err
+
+
+def test_cli_subprocess_no_traceback(tmp_path):
+    p = write(tmp_path, "name = 1\n")
+    res = subprocess.run([sys.executable, "-m", "mjsoft.cli", "arm", str(p)], capture_output=True, text=True)
+    assert res.returncode == 2 and "Traceback" not in res.stderr and "'name'" in res.stderr
