@@ -1,0 +1,339 @@
+"""Tip and body vector fields of the magnetic-field-inspired navigation (Sec. III) and of the APF
+baseline. numpy only, pure functions on 3-vectors (world frame, SI units).
+
+Notation (../shared/design/mfi_notes.md): r_o points from the robot point to the closest obstacle
+point, n = r_o / |r_o|, l_a the unit velocity, r_g = p_g - p the point-to-goal vector. Fields are
+accelerations (m/s^2): the policy integrates them, p_dot(t + dt) = p_dot(t) + F dt (Sec. IV).
+
+Sign fixes against the printed equations (docs/navigation.md):
+* Eq. (10): the avoidance current is l_o_perp = -l_o, which makes F_a a push away from the obstacle,
+  orthogonal to the velocity: F_a = -f (n - (l_a.n) l_a) for the unprojected current.
+* Eq. (20): F_b = (r_o / r) f points *into* the obstacle; the repulsion is -(r_o / r) f.
+* Eq. (11)'s claim l_o^T F_a = 0 is false; the zero-work identity is l_a^T F_a = 0 (and l_a^T F = 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_EPS = 1e-12          # below this a norm counts as zero
+_ANTI_EPS = 1e-8      # 1 + cos(phi) below this counts as antiparallel in Eq. (14)
+_PI_EPS = 1e-3        # pi - beta below this: axis of the log from the symmetric part
+_EYE = np.eye(3)
+_AXES = np.eye(3)
+
+
+# --- small 3-vector helpers (np.cross costs ~20 us on 3-vectors; these ~2 us) ---------------------
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two 3-vectors."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def hat(w: np.ndarray) -> np.ndarray:
+    """Eq. (6): the skew matrix of w, hat(w) @ x = w x x."""
+    w0, w1, w2 = w
+    return np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
+
+
+def vee(m: np.ndarray) -> np.ndarray:
+    """Axial vector of the skew part of a 3x3 matrix (inverse of :func:`hat` on skew matrices)."""
+    return 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+
+
+def norm(v: np.ndarray) -> float:
+    return math.sqrt(float(v @ v))
+
+
+def unit(v: np.ndarray) -> tuple[np.ndarray, float]:
+    """(v / |v|, |v|), or (zeros, 0) when |v| is below 1e-12."""
+    s = norm(v)
+    if s <= _EPS:
+        return np.zeros(3), 0.0
+    return v / s, s
+
+
+def perpendicular(n: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:
+    """A unit vector orthogonal to the unit vector n: the part of ``hint`` orthogonal to n when it
+    is non-zero, else the part of the world axis least aligned with n (deterministic)."""
+    if hint is not None:
+        t, s = unit(hint - float(hint @ n) * n)
+        if s > 1e-9 * max(1.0, norm(hint)):
+            return t
+    axis = _AXES[int(np.argmin(np.abs(n)))]
+    return unit(axis - float(axis @ n) * n)[0]
+
+
+def direction(v: np.ndarray, r_g: np.ndarray, v_eps: float = 1e-9) -> tuple[np.ndarray, float]:
+    """Eq. (17)'s d: v / |v| when |v| > v_eps, else r_g / |r_g| (zeros when both vanish).
+
+    The same unit vector serves as l_a in Eqs. (7)-(10) (rule for zero velocity). Returns (d, |v|).
+    """
+    s = norm(v)
+    if s > v_eps:
+        return v / s, s
+    return unit(r_g)[0], s
+
+
+# --- Eqs. (7)-(12): obstacle fields ----------------------------------------------------------------
+def artificial_current(l_a: np.ndarray, n: np.ndarray, head_on_sin: float = 0.0,
+                       hint: np.ndarray | None = None) -> np.ndarray:
+    """Eq. (7): l_o = l_a - (l_a.n) n, the velocity direction projected on the obstacle surface.
+
+    Head-on rule (l_a nearly parallel to n, where Eq. (7) gives l_o -> 0 and no field acts):
+    |l_o| is kept at least ``head_on_sin``; its direction is that of l_o itself while defined, else
+    the part of ``hint`` (the point-to-goal vector) orthogonal to n, else a fixed perpendicular.
+    With head_on_sin = 0 this is Eq. (7) exactly.
+    """
+    l_o = l_a - float(l_a @ n) * n
+    s = norm(l_o)
+    if s >= head_on_sin:
+        return l_o
+    t = l_o / s if s > 1e-9 else perpendicular(n, hint)
+    return head_on_sin * t
+
+
+def project_xy(l_o: np.ndarray, only_if_up: bool) -> np.ndarray:
+    """Sec. IV: the current projected into the xy plane (z component zeroed); with ``only_if_up``
+    only when that component is positive (the tip's rule; body points always project)."""
+    if only_if_up and l_o[2] <= 0.0:
+        return l_o
+    return np.array([l_o[0], l_o[1], 0.0])
+
+
+def boundary_gain(r: float, v: float, r_l: float) -> float:
+    """Eq. (9): f = v / r inside r < r_l, else 0 (1/s)."""
+    return v / r if r < r_l else 0.0
+
+
+def boundary_field(l_a: np.ndarray, l_o: np.ndarray, c: float, f: float) -> np.ndarray:
+    """Eq. (8): F = c l_a x (l_o x l_a) f = c f (l_o - (l_a.l_o) l_a). Orthogonal to l_a."""
+    return (c * f) * (l_o - float(l_a @ l_o) * l_a)
+
+
+def avoidance_gain(r: float, c_perp: float, r_b: float) -> float:
+    """Eq. (11): f = c_perp (1/r - 1/r_b) / r^2 inside r < r_b, else 0 (m/s^2)."""
+    return c_perp * (1.0 / r - 1.0 / r_b) / (r * r) if r < r_b else 0.0
+
+
+def avoidance_field(l_a: np.ndarray, n: np.ndarray, l_o: np.ndarray, f: float) -> np.ndarray:
+    """Eq. (10) with l_o_perp = -l_o: F_a = l_a x (n x (-l_o)) f = f ((l_a.n) l_o - (l_a.l_o) n).
+
+    Orthogonal to l_a for any l_o; for Eq. (7)'s l_o it is -f (n - (l_a.n) l_a): away from the obstacle.
+    """
+    return f * (float(l_a @ n) * l_o - float(l_a @ l_o) * n)
+
+
+def repulsion(r_o: np.ndarray, gain: float) -> np.ndarray:
+    """-(r_o / |r_o|) gain: a push away from the obstacle point (Eq. (20) with its sign fixed)."""
+    n, r = unit(r_o)
+    return -gain * n
+
+
+# --- Eqs. (13)-(17): goal fields -------------------------------------------------------------------
+def pd_field(p: np.ndarray, p_g: np.ndarray, v: np.ndarray, K_P: float, K_D: float) -> np.ndarray:
+    """Eq. (13): F_pd = -K_P (p - p_g) - K_D p_dot."""
+    return -K_P * (p - p_g) - K_D * v
+
+
+def rotation_to(r_ref: np.ndarray, u: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:
+    """Eq. (14): R = I + hat(w) + hat(w)^2 / (1 + cos phi), w = r_ref x u, cos phi = r_ref.u; R r_ref = u.
+
+    Antiparallel rule (1 + cos phi < 1e-8, where (14) divides by zero): the rotation by pi about
+    the axis a = unit(r_ref x hint) (the axis the other vector of Eq. (15) rotates about, so R_e
+    stays a rotation in one plane), else about a fixed axis orthogonal to r_ref: R = 2 a a^T - I.
+    """
+    cphi = float(r_ref @ u)
+    if 1.0 + cphi > _ANTI_EPS:
+        W = hat(cross(r_ref, u))
+        return _EYE + W + (W @ W) / (1.0 + cphi)
+    a = None
+    if hint is not None:
+        a, s = unit(cross(r_ref, hint))
+        if s <= 1e-9 * max(1.0, norm(hint)):
+            a = None
+    if a is None:
+        a = perpendicular(r_ref)
+    return 2.0 * np.outer(a, a) - _EYE
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """The rotation vector beta * axis of R in SO(3): vee of Eq. (15)'s log(R) = beta/(2 sin beta)(R - R^T).
+
+    beta = atan2(|vee(R - R^T)|, (tr R - 1)) is accurate at every angle. Rules for the limits:
+    beta -> 0: beta/(2 sin beta) -> 1/2 (series 1/2 + beta^2/12); beta -> pi (pi - beta < 1e-3):
+    the axis from the symmetric part, a a^T = (sym(R) - cos beta I) / (1 - cos beta), signed by
+    vee(R - R^T) and, at beta = pi exactly, so that its largest component is positive.
+    """
+    s = 2.0 * vee(R)                         # vee(R - R^T) = 2 sin(beta) a
+    sin2 = norm(s)                           # 2 sin beta
+    cos2 = float(np.trace(R)) - 1.0          # 2 cos beta
+    beta = math.atan2(sin2, cos2)
+    if beta < 1e-4:
+        return (0.5 + beta * beta / 12.0) * s
+    if math.pi - beta > _PI_EPS:
+        return (beta / sin2) * s
+    cb = 0.5 * cos2
+    A = (0.5 * (R + R.T) - cb * _EYE) / (1.0 - cb)
+    j = int(np.argmax(np.diag(A)))
+    a = A[:, j] / math.sqrt(max(A[j, j], _EPS))
+    if float(a @ s) < 0.0:
+        a = -a
+    return beta * unit(a)[0]
+
+
+def geometric_control(v: np.ndarray, r_g: np.ndarray, r_ref: np.ndarray, K_omega: float,
+                      v_eps: float = 1e-9) -> np.ndarray:
+    """Eqs. (14)-(16): F_gc = hat(w_ref) v, w_ref = R_g w_g, hat(w_g) = -K_omega log(R_g^T R_v).
+
+    Turns v toward r_g without changing its speed (F_gc is orthogonal to v). Zero when |v| <= v_eps
+    or r_g = 0 (no heading to control).
+    """
+    u, speed = unit(v)
+    g, dist = unit(r_g)
+    if speed <= v_eps or dist == 0.0:
+        return np.zeros(3)
+    R_v = rotation_to(r_ref, u, hint=g)
+    R_g = rotation_to(r_ref, g, hint=u)
+    w_g = -K_omega * so3_log(R_g.T @ R_v)
+    return cross(R_g @ w_g, v)
+
+
+def speed_control(speed: float, d: np.ndarray, v_d: float, K_v: float) -> np.ndarray:
+    """Eq. (17): F_v = -K_v (v - v_d) d."""
+    return (-K_v * (speed - v_d)) * d
+
+
+# --- Eq. (18) and Eq. (20): the tip and the active point -------------------------------------------
+def mfi_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray | None, prm) -> tuple:
+    """Eq. (18): the tip's total field F_t and its terms.
+
+    Args:
+        p: tip position (3,), m (measured).  v: tip velocity (3,), m/s (the integrated state).
+        p_g: goal (3,), m.  r_o: tip -> closest obstacle point (3,), m, or None when nothing is sensed.
+        prm: :class:`~mjsoft.navigation.params.MFIParams`.
+    Returns:
+        (F_t (3,), terms) with terms a dict of the parts F, F_a, F_gc, F_v, F_pd, l_o and flags.
+    """
+    r_g = p_g - p
+    dist_g = norm(r_g)
+    l_a, speed = direction(v, r_g)          # (17)'s d; also l_a of (7)-(10) at zero speed
+    F = F_a = l_o = None
+    r = math.inf
+    if r_o is not None:
+        n, r = unit(r_o)
+        if r > 0.0 and (r < prm.r_l or r < prm.r_b):
+            l_o = artificial_current(l_a, n, prm.head_on_sin, r_g)           # (7) + head-on rule
+            # Boundary following (8)-(9) with the tip's xy projection when l_o points up (Sec. IV);
+            # the avoidance (10) keeps the unprojected current so it always points away.
+            F = boundary_field(l_a, project_xy(l_o, True), prm.c, boundary_gain(r, speed, prm.r_l))
+            F_a = avoidance_field(l_a, n, l_o, avoidance_gain(r, prm.c_perp, prm.r_b))
+    F_o = (F + F_a) if F is not None else np.zeros(3)                        # (12)
+    if dist_g >= prm.r_gl:
+        F_gc = geometric_control(v, r_g, np.asarray(prm.r_ref), prm.K_omega)
+        F_v = speed_control(speed, l_a, prm.v_d, prm.K_v)
+        F_t = F_o + F_gc + F_v
+        F_pd = None
+    else:
+        F_gc = F_v = None
+        F_pd = pd_field(p, p_g, v, prm.K_P, prm.K_D)
+        F_t = F_o + F_pd
+    return F_t, {"F": F, "F_a": F_a, "F_gc": F_gc, "F_v": F_v, "F_pd": F_pd, "l_o": l_o,
+                 "r_tip": r, "pd": F_pd is not None}
+
+
+def body_weights(p_a: np.ndarray, r_o: np.ndarray, l_o: np.ndarray, p: np.ndarray, p_g: np.ndarray,
+                 r_l: float) -> tuple[int, int, int, int]:
+    """Eq. (19) and the 2-of-3 rule: (w_a, w_b, w_c, w_tot).
+
+    w_a = [cos(alpha) >= 0], alpha = angle(r_ag, r_o): the obstacle lies toward the goal (occlusion);
+    w_b = [cos(gamma) >= 0], gamma = angle(r_ag, l_o); rule: w_b = 0 when l_o = 0 (cos gamma undefined);
+    w_c = [|p - p_g| >= r_l]: the tip has not reached the goal (r_l as printed).
+    """
+    r_ag = p_g - p_a
+    w_a = int(float(r_ag @ r_o) >= 0.0)
+    w_b = int(norm(l_o) > _EPS and float(r_ag @ l_o) >= 0.0)
+    w_c = int(norm(p - p_g) >= r_l)
+    return w_a, w_b, w_c, int(w_a + w_b + w_c >= 2)
+
+
+def mfi_body_field(p_a: np.ndarray, v_b: np.ndarray, r_o: np.ndarray, p: np.ndarray, p_g: np.ndarray,
+                   prm) -> tuple:
+    """Eq. (20): F_ob = w_tot F + F_b for the active point.
+
+    Args:
+        p_a: active point (3,), m (measured).  v_b: its integrated velocity (3,), m/s.
+        r_o: active point -> closest obstacle point (3,), m.  p: tip (3,).  p_g: goal (3,).
+    F_b = -(r_o/r) f with f of Eq. (11) (sign fixed: a repulsion). F is Eq. (8) with the body's
+    current projected into the xy plane always (Sec. IV); at zero speed F = 0 (f = v/r = 0).
+    Returns (F_ob (3,), terms dict).
+    """
+    n, r = unit(r_o)
+    F_b = -avoidance_gain(r, prm.c_perp, prm.r_b) * n
+    u, speed = unit(v_b)
+    l_o = np.zeros(3)
+    F = np.zeros(3)
+    if speed > 1e-9:
+        l_o = project_xy(artificial_current(u, n, prm.head_on_sin, p_g - p_a), False)
+        F = boundary_field(u, l_o, prm.c, boundary_gain(r, speed, prm.r_l))
+    w_a, w_b, w_c, w_tot = body_weights(p_a, r_o, l_o, p, p_g, prm.r_l)
+    return w_tot * F + F_b, {"F_b": F_b, "F_body": F, "w": (w_a, w_b, w_c), "w_tot": w_tot}
+
+
+# --- APF baseline (Ataka et al., ICRA 2016) --------------------------------------------------------
+def apf_repulsion_gain(rho: float, eta: float, rho0: float) -> float:
+    """Khatib: |grad| of U = eta/2 (1/rho - 1/rho0)^2, eta (1/rho - 1/rho0) / rho^2 inside rho0 (m/s^2)."""
+    return eta * (1.0 / rho - 1.0 / rho0) / (rho * rho) if rho < rho0 else 0.0
+
+
+def apf_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray | None, prm) -> tuple:
+    """APF tip field: -K_att (p - p_g) - K_damp v + repulsion from the sensed point. Returns (F, terms)."""
+    F_att = -prm.K_att * (p - p_g) - prm.K_damp * v
+    F_rep = np.zeros(3)
+    r = math.inf
+    if r_o is not None:
+        r = norm(r_o)
+        if r > 0.0:
+            F_rep = repulsion(r_o, apf_repulsion_gain(r, prm.eta, prm.rho0))
+    return F_att + F_rep, {"F_att": F_att, "F_rep": F_rep, "r_tip": r}
+
+
+def apf_body_field(p_a: np.ndarray, v_b: np.ndarray, r_o: np.ndarray, p: np.ndarray, p_g: np.ndarray,
+                   prm) -> tuple:
+    """APF active-point field: repulsion - K_damp v_b. Returns (F, terms)."""
+    F_rep = repulsion(r_o, apf_repulsion_gain(norm(r_o), prm.eta, prm.rho0))
+    return F_rep - prm.K_damp * v_b, {"F_b": F_rep}
+
+
+# --- Sec. IV: velocity integration -----------------------------------------------------------------
+def integrate_velocity(v: np.ndarray, F: np.ndarray, dt: float, F_max: float, v_max: float,
+                       preserve_speed: bool = True) -> np.ndarray:
+    """p_dot(t + dt) = p_dot(t) + F dt, with |F| <= F_max and |p_dot| <= v_max.
+
+    With ``preserve_speed`` the part of F orthogonal to p_dot (the zero-work fields) turns p_dot by
+    the angle |F_perp| dt / |p_dot| (at most pi/2 per step) instead of adding to it: explicit Euler
+    grows the speed as |v + F_perp dt|^2 = v^2 + |F_perp|^2 dt^2 (mfi_notes item 10).
+    """
+    f = norm(F)
+    if f > F_max:
+        F = F * (F_max / f)
+    s = norm(v)
+    if preserve_speed and s > 1e-9:
+        u = v / s
+        fpar = float(F @ u)
+        F_perp = F - fpar * u
+        e, fp = unit(F_perp)
+        if fp > 0.0:
+            a = min(fp * dt / s, 0.5 * math.pi)
+            v_new = s * (math.cos(a) * u + math.sin(a) * e) + (fpar * dt) * u
+        else:
+            v_new = v + F * dt
+    else:
+        v_new = v + F * dt
+    sn = norm(v_new)
+    if sn > v_max:
+        v_new = v_new * (v_max / sn)
+    return v_new

@@ -1,0 +1,147 @@
+"""Parameters of the reactive navigation policies (MFI and its APF baseline). numpy free.
+
+One frozen, self-validating dataclass per policy; the defaults are the values that worked on the
+sim3 arm (../shared/design/mfi_notes.md, "Values that worked": the paper gives none). Units are SI:
+m, s, m/s, m/s^2. Build from overrides with ``MFIParams.from_dict({...})``: an unknown key or a bad
+value raises :class:`mjsoft.errors.MjsoftError` naming the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from mjsoft.errors import MjsoftError
+
+MODES = ("auto", "full", "tip_only")
+LIMIT_MODES = ("active_set", "clip")
+
+
+@dataclasses.dataclass(frozen=True)
+class CommonParams:
+    """Sensing, velocity integration, redundancy resolution and limits shared by MFI and APF."""
+
+    # Sensing and the body-task blending, Eq. (25): obstacles are seen only inside r_l2.
+    r_l1: float = 0.02            # m, lambda_b = 1 below
+    r_l2: float = 0.06            # m, lambda_b = 0 beyond; also the sensing cutoff
+    active_points_per_segment: int = 3   # m of Sec. III-B (tip excluded)
+    # Velocity integration p_dot(t + dt) = p_dot(t) + F dt (Sec. IV), with safety caps.
+    F_max: float = 0.5            # m/s^2, cap on |F| of the tip and of the body point
+    v_max: float = 0.1            # m/s, cap on the integrated tip speed
+    v_body_max: float = 0.05      # m/s, cap on the integrated active-point speed
+    preserve_speed: bool = True   # integrate the part of F orthogonal to p_dot as a rotation
+    # Redundancy resolution, Eqs. (22)-(24).
+    damping: float = 0.02         # mu of the damped pseudo-inverse J^T (J J^T + mu^2 I)^-1 (-)
+    K_pz_norm: float = 0.25       # s^-2, K_pz / (l_mid - l_min)^2 of the z rate
+    K_pz0_norm: float = 0.25      # s^-2, K_pz0 / (l_mid - l_min)^2 of the base rate z0
+    K_Dz: float = 1.0             # s^-1, damping of the z rate
+    z_max: float = 0.02           # m/s, saturation of each z_i (anti wind-up)
+    mode: str = "auto"            # "full" (24), "tip_only" (q_dot = q_dot_t), "auto": tip_only if N < 3
+    limits: str = "active_set"    # "active_set" (limit-aware, default) or "clip" (clip-only baseline)
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name in ("mode", "limits"):
+                choices = MODES if f.name == "mode" else LIMIT_MODES
+                if value not in choices:
+                    raise MjsoftError(f"must be one of {', '.join(choices)}; got {value!r}", key=f.name)
+            elif f.name == "preserve_speed":
+                if not isinstance(value, bool):
+                    raise MjsoftError(f"must be true or false, got {value!r}", key=f.name)
+            elif f.name == "active_points_per_segment":
+                if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                    raise MjsoftError(f"must be a positive integer, got {value!r}", key=f.name)
+            elif f.name == "r_ref":
+                try:
+                    vec = tuple(float(x) for x in value)
+                except (TypeError, ValueError):
+                    raise MjsoftError(f"must be three numbers, got {value!r}", key=f.name) from None
+                norm = math.sqrt(sum(x * x for x in vec)) if len(vec) == 3 else 0.0
+                if len(vec) != 3 or not math.isfinite(norm) or norm == 0.0:
+                    raise MjsoftError(f"must be a non-zero, finite 3-vector, got {value!r}", key=f.name)
+                object.__setattr__(self, f.name, tuple(x / norm for x in vec))
+            else:
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                    raise MjsoftError(f"must be a finite number, got {value!r}", key=f.name)
+                if value < 0 or (value == 0 and f.name not in _MAY_BE_ZERO):
+                    raise MjsoftError(f"must be {'non-negative' if f.name in _MAY_BE_ZERO else 'positive'}"
+                                      f", got {value!r}", key=f.name)
+                object.__setattr__(self, f.name, float(value))
+        if not self.r_l1 < self.r_l2:
+            raise MjsoftError(f"must be below r_l2 ({self.r_l2}), got {self.r_l1}", key="r_l1")
+        self._check()
+
+    def _check(self) -> None:
+        """Cross-field checks of a subclass."""
+
+    @classmethod
+    def from_dict(cls, overrides: dict | None = None):
+        """The defaults with ``overrides`` applied; an unknown key raises MjsoftError naming it."""
+        overrides = dict(overrides or {})
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key in overrides:
+            if key not in known:
+                raise MjsoftError(f"unknown {cls.__name__} parameter (known: {', '.join(sorted(known))})",
+                                  key=str(key))
+        return cls(**overrides)
+
+    @classmethod
+    def coerce(cls, params):
+        """None -> defaults; a dict -> :meth:`from_dict`; an instance of ``cls`` as is."""
+        if params is None:
+            return cls()
+        if isinstance(params, cls):
+            return params
+        if isinstance(params, dict):
+            return cls.from_dict(params)
+        raise MjsoftError(f"must be a {cls.__name__}, a dict of overrides or None, got "
+                          f"{type(params).__name__}", key="params")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# Gains that may be switched off.
+_MAY_BE_ZERO = {"damping", "K_pz_norm", "K_pz0_norm", "K_Dz", "z_max", "K_omega", "K_D", "c", "c_perp",
+                "K_damp", "eta", "head_on_sin"}
+
+
+@dataclasses.dataclass(frozen=True)
+class MFIParams(CommonParams):
+    """Magnetic-field-inspired navigation, Eqs. (7)-(20)."""
+
+    # Speed control, Eq. (17).
+    v_d: float = 0.02             # m/s, desired tip speed
+    K_v: float = 2.0              # s^-1
+    # Geometric heading control, Eqs. (14)-(16).
+    K_omega: float = 1.0          # s^-1
+    r_ref: tuple = (0.0, 0.0, -1.0)   # static unit reference vector (normalised on construction)
+    # Switch to PD near the goal, Eqs. (13), (18).
+    r_gl: float = 0.03            # m
+    K_P: float = 1.0              # s^-2
+    K_D: float = 2.0              # s^-1
+    # Boundary following, Eqs. (8)-(9): f = v / r inside r_l.
+    c: float = 0.09               # m/s (scales with v_d: c = 4.5 v_d)
+    r_l: float = 0.05             # m
+    # Avoidance, Eqs. (10)-(11): f = c_perp (1/r - 1/r_b) / r^2 inside r_b; also F_b of Eq. (20).
+    c_perp: float = 3e-6          # m^4/s^2
+    r_b: float = 0.03             # m
+    # Head-on rule for Eq. (7): |l_o| is kept at least head_on_sin (sine of the smallest approach angle).
+    head_on_sin: float = 0.1      # -
+
+    def _check(self) -> None:
+        if not self.r_b < self.r_l:
+            raise MjsoftError(f"must be below r_l ({self.r_l}) as Eq. (11) requires, got {self.r_b}", key="r_b")
+        if self.head_on_sin > 1.0:
+            raise MjsoftError(f"must lie in [0, 1], got {self.head_on_sin}", key="head_on_sin")
+
+
+@dataclasses.dataclass(frozen=True)
+class APFParams(CommonParams):
+    """Artificial-potential-field baseline (Ataka et al., ICRA 2016): Khatib-style fields."""
+
+    K_att: float = 0.25           # s^-2, attraction of the tip to the goal
+    K_damp: float = 1.0           # s^-1, velocity damping of tip and active point
+    eta: float = 1e-5             # m^4/s^2, repulsion gain eta (1/rho - 1/rho0) / rho^2
+    rho0: float = 0.03            # m, influence distance of the repulsion

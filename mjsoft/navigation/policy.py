@@ -1,0 +1,183 @@
+"""The reactive policy loop shared by MFI and APF: sensing, velocity integration, redundancy, limits.
+
+A policy maps an observation (dict of numpy arrays, or a dm_control TimeStep) to the commanded
+chamber length changes (absolute, m; the two base coordinates first for a planar base). Its state
+(the commanded q, the integrated tip and active-point velocities, z, the last rate) lives in the
+object and is cleared by :meth:`reset`. Subclasses supply the two fields (tip and active point).
+
+Which quantity comes from where (docs/navigation.md):
+* positions p, p_a (for r_g, r_o, r_ag, the base target p_xy) are the *measured* ones of the
+  observation, and r_o = sensed point - measured point, as the paper senses them;
+* velocities p_dot_t, p_dot_b are the policy's integrated states (Sec. IV): the measured tip
+  velocity only initialises p_dot_t after reset (syncing to the real velocity made things worse,
+  mfi_notes item 17);
+* Jacobians come from the modal kinematics at the *commanded* q (one batched call per step, for
+  the tip and, when one is sensed, the active point);
+* q is integrated from the policy's own command, initialised from the measured chamber lengths
+  and base position on the first call after reset.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mjsoft import kinematics
+from mjsoft.errors import MjsoftError
+from mjsoft.navigation import fields
+from mjsoft.navigation.params import CommonParams
+from mjsoft.navigation.redundancy import blend_weight, resolve
+
+_KEYS = ("tip_position", "chamber_lengths", "goal", "body_points", "sensed_points", "sensed_valid")
+
+
+class ReactivePolicy:
+    """Base class: subclasses set ``params_type`` and implement :meth:`tip_field` / :meth:`body_field`."""
+
+    params_type = CommonParams
+
+    def __init__(self, arm, dt: float = 0.01, params=None):
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise MjsoftError(f"must be a positive number of seconds, got {dt!r}", key="dt")
+        self.arm = arm
+        self.dt = float(dt)
+        self.params = self.params_type.coerce(params)
+        prm = self.params
+        self.points = kinematics.active_points(arm, prm.active_points_per_segment)
+        self._tip_point = (arm.n_segments, 1.0)
+        self._off = 2 if arm.planar else 0
+        self.n = arm.n_action
+        inf = np.full(self._off, np.inf)
+        self._q_lo = np.concatenate([-inf, arm.q_min])
+        self._q_hi = np.concatenate([inf, arm.q_max])
+        self._l_mid = arm.l_mid
+        self.tip_only = prm.mode == "tip_only" or (prm.mode == "auto" and arm.n_segments < 3)
+        self.reset()
+
+    # --- to be supplied by the subclass --------------------------------------------------------
+    def tip_field(self, p, v, p_g, r_o):
+        """(F_t (3,), terms dict) for the tip; r_o is None when nothing is sensed."""
+        raise NotImplementedError
+
+    def body_field(self, p_a, v_b, r_o, p, p_g):
+        """(F (3,), terms dict) for the active point."""
+        raise NotImplementedError
+
+    # --- state -----------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the commanded state; the next call re-initialises it from the observation."""
+        self._q = None
+        self._v_t = np.zeros(3)
+        self._v_b = np.zeros(3)
+        self._active = -1
+        self._z = np.zeros(self.n)
+        self._qdot = np.zeros(self.n)
+        self.last_info: dict = {}
+
+    @property
+    def commanded(self) -> np.ndarray | None:
+        """The current command q (copy), or None before the first call."""
+        return None if self._q is None else self._q.copy()
+
+    def _start(self, obs) -> None:
+        q = np.clip(np.asarray(obs["chamber_lengths"], float), self.arm.q_min, self.arm.q_max)
+        if q.shape != (self.arm.n_chambers,):
+            raise MjsoftError(f"must have shape ({self.arm.n_chambers},), got {q.shape}", key="chamber_lengths")
+        if self._off:
+            base = np.asarray(obs.get("base_position", np.zeros(2)), float).reshape(2)
+            q = np.concatenate([base, q])
+        self._q = q
+        v = obs.get("tip_velocity")
+        self._v_t = np.zeros(3) if v is None else np.asarray(v, float).reshape(3).copy()
+
+    # --- one control step ------------------------------------------------------------------------
+    def __call__(self, observation) -> np.ndarray:
+        obs = getattr(observation, "observation", observation)
+        for key in _KEYS:
+            if key not in obs:
+                raise MjsoftError("missing from the observation", key=key)
+        prm, dt = self.params, self.dt
+        if self._q is None:
+            self._start(obs)
+        q = self._q
+        p = np.asarray(obs["tip_position"], float)
+        p_g = np.asarray(obs["goal"], float)
+        sensed = np.asarray(obs["sensed_points"], float)
+        valid = np.asarray(obs["sensed_valid"], float) > 0.5
+        body = np.asarray(obs["body_points"], float)
+
+        # Reactive sensing: only the closest points, only inside r_l2 (Sec. V).
+        r_o_tip = None
+        if valid[0]:
+            d = sensed[0] - p
+            if float(d @ d) < prm.r_l2 * prm.r_l2:
+                r_o_tip = d
+        k, r_body = -1, math.inf
+        vb = valid[1:]
+        if vb.any():
+            d = sensed[1:] - body
+            r2 = np.einsum("ij,ij->i", d, d)
+            r2 = np.where(vb, r2, np.inf)
+            k = int(np.argmin(r2))
+            r_body = math.sqrt(r2[k])
+            if r_body >= prm.r_l2:
+                k, r_body = -1, math.inf
+        if self.tip_only:
+            k, r_body = -1, math.inf
+
+        # Jacobians at the commanded q: tip and, if any, the active point (one batched call).
+        base_xy = q[:2] if self._off else None
+        pts = [self._tip_point] if k < 0 else [self._tip_point, self.points[k]]
+        _, Jp, _, _ = kinematics.points_and_jacobians(self.arm, q[self._off:], pts, base_xy)
+        J_t = Jp[0]
+
+        # Tip: Eq. (18) (or the APF field), integrated p_dot(t + dt) = p_dot(t) + F dt (Sec. IV).
+        F_t, terms = self.tip_field(p, self._v_t, p_g, r_o_tip)
+        self._v_t = fields.integrate_velocity(self._v_t, F_t, dt, prm.F_max, prm.v_max, prm.preserve_speed)
+
+        # Active point: Eq. (20). Its integrated velocity is re-initialised from the commanded motion
+        # of the point only when the closest point appears or jumps by more than one index
+        # (mfi_notes item 12: resetting on every switch between neighbours wiped out the repulsion).
+        J_b = pdot_b = None
+        lam_b = 0.0
+        bterms: dict = {}
+        if k >= 0:
+            J_b = Jp[1]
+            if self._active < 0 or abs(k - self._active) > 1:
+                self._v_b = J_b @ self._qdot
+            F_b, bterms = self.body_field(body[k], self._v_b, sensed[1 + k] - body[k], p, p_g)
+            self._v_b = fields.integrate_velocity(self._v_b, F_b, dt, prm.F_max, prm.v_body_max,
+                                                  prm.preserve_speed)
+            pdot_b = self._v_b
+            lam_b = blend_weight(r_body, prm.r_l1, prm.r_l2)             # Eq. (25)
+        else:
+            self._v_b = np.zeros(3)
+        self._active = k
+
+        # Constraint avoidance z (Sec. IV): z_dot = -K_pz/(l_mid - l_min)^2 (q - l_mid 1) - K_Dz q_dot,
+        # and for a planar base z0_dot = -K_pz0/(l_mid - l_min)^2 (q0 - p_xy) - K_Dz q0_dot; saturated.
+        z = None
+        if not self.tip_only:
+            zdot = -prm.K_Dz * self._qdot
+            zdot[self._off:] -= prm.K_pz_norm * (q[self._off:] - self._l_mid)
+            if self._off:
+                zdot[:2] -= prm.K_pz0_norm * (q[:2] - p[:2])
+            self._z = np.clip(self._z + zdot * dt, -prm.z_max, prm.z_max)
+            z = self._z
+
+        # Eqs. (22)-(24), limit-aware: q + q_dot dt stays inside [q_min, q_max].
+        lo = (self._q_lo - q) / dt
+        hi = (self._q_hi - q) / dt
+        qdot, rinfo = resolve(J_t, self._v_t, lo, hi, J_b=J_b, pdot_b=pdot_b, lam_b=lam_b, z=z,
+                              damping=prm.damping, limits=prm.limits, tip_only=self.tip_only)
+        if not np.all(np.isfinite(qdot)):
+            qdot = np.zeros(self.n)
+            rinfo["non_finite"] = True
+        q_new = np.clip(q + qdot * dt, self._q_lo, self._q_hi)
+        self._qdot = (q_new - q) / dt
+        self._q = q_new
+        self.last_info = {**terms, **bterms, "F_t": F_t, "v_tip": self._v_t.copy(), "v_body": pdot_b,
+                          "lambda_b": lam_b, "active_index": k, "r_body": r_body, "z": z,
+                          "tip_only": self.tip_only, **rinfo}
+        return q_new.copy()

@@ -1,0 +1,169 @@
+"""Redundancy resolution of the navigation policies (Sec. IV, Eqs. (22)-(25)), limit-aware. numpy only.
+
+Tasks in priority order: 1) tip velocity, 2) active-point (body) velocity, 3) constraint avoidance z.
+Pseudo-inverses are damped least squares, J^+ = J^T (J J^T + mu^2 I)^-1: each singular value sigma
+maps to sigma / (sigma^2 + mu^2), so ||J^+|| <= 1 / (2 mu) everywhere (25 for mu = 0.02) and
+directions with sigma << mu (the threshold) are suppressed instead of amplified. The paper's
+undamped J^T (J J^T)^-1 is singular for J_b N_t near the base or when the tip task fixes the point.
+
+Actuator limits: the rates must keep q + q_dot dt inside [q_min, q_max]. Clipping the solution of
+(22)-(24) stalls the tip on a bound (sim3 starts with every chamber at l_min). :func:`resolve`
+instead solves the tip task as a box-constrained damped least-squares problem (an exact active-set
+method: saturated chambers are removed and the task is re-solved over the free ones, and a
+saturated chamber is released when the optimality conditions ask for it), then resolves the body
+and z tasks in the null space of the tip task over the free chambers, scaled down if needed so
+the box still holds. When nothing binds the result is exactly (22)-(24).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def blend_weight(r: float, r_l1: float, r_l2: float) -> float:
+    """Eq. (25): lambda_b = 1 below r_l1, cos^2(pi/2 (r - r_l1)/(r_l2 - r_l1)) between, 0 from r_l2."""
+    if r >= r_l2:
+        return 0.0
+    if r < r_l1:
+        return 1.0
+    return math.cos(0.5 * math.pi * (r - r_l1) / (r_l2 - r_l1)) ** 2
+
+
+def dls_pinv(J: np.ndarray, damping: float) -> np.ndarray:
+    """Damped pseudo-inverse J^T (J J^T + mu^2 I)^-1 of a (k, n) matrix, shape (n, k); ||.|| <= 1/(2 mu)."""
+    k = J.shape[0]
+    A = J @ J.T
+    A.flat[:: k + 1] += damping * damping
+    return np.linalg.solve(A, J).T
+
+
+def task_priority(J_t, pdot_t, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping=0.02):
+    """Eqs. (22)-(24) with the smooth blending of Eq. (25), unconstrained.
+
+    q_dot = J_t^+ p_t + lam_b Jt~^+ (p_b - J_b J_t^+ p_t) + lam_b N_t (I - Jt~^+ Jt~) z + (1 - lam_b) N_t z,
+    N_t = I - J_t^+ J_t, Jt~ = J_b N_t. Shapes: J_t, J_b (3, n); pdot (3,); z (n,) or None.
+    Returns (q_dot_t, q_dot_low): the tip term and the sum of the lower-priority terms, each (n,).
+    """
+    Jt_pinv = dls_pinv(J_t, damping)
+    qt = Jt_pinv @ pdot_t                                     # (22) q_dot_t
+    low = np.zeros_like(qt)
+    if (J_b is None or lam_b == 0.0) and z is None:
+        return qt, low
+    N_t = -Jt_pinv @ J_t
+    N_t.flat[:: N_t.shape[0] + 1] += 1.0
+    if J_b is not None and lam_b > 0.0:
+        Jtil = J_b @ N_t
+        Jtil_pinv = dls_pinv(Jtil, damping)
+        low += lam_b * (Jtil_pinv @ (pdot_b - J_b @ qt))      # (22) q_dot_b
+        if z is not None:
+            Nz = z - Jtil_pinv @ (Jtil @ z)
+            low += N_t @ (lam_b * Nz + (1.0 - lam_b) * z)     # (22) q_dot_c1 + (23) q_dot_c2
+    elif z is not None:
+        low += N_t @ z                                        # (23) q_dot_c2, lam_c2 = 1
+    return qt, low
+
+
+def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, damping: float,
+            max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """min |A x - b|^2 + mu^2 |x|^2 subject to lo <= x <= hi (primal active-set method).
+
+    Starts from the feasible x = clip(0); each iteration re-solves the damped problem over the free
+    columns with the saturated ones fixed at their bounds, steps to the first bound it meets, or
+    releases the saturated column whose multiplier has the wrong sign. Strictly convex, so it ends
+    at the optimum in finitely many steps (bounded by max_iter, default 4n + 4).
+    Args: A (k, n), b (k,), lo/hi (n,) with lo <= hi (infinite entries allowed).
+    Returns (x (n,), saturated (n,) bool: columns held at a bound).
+    """
+    k, n = A.shape
+    x = np.clip(np.zeros(n), lo, hi)
+    at_lo = np.zeros(n, bool)
+    at_hi = np.zeros(n, bool)
+    tol = 1e-12 * (1.0 + float(np.abs(b).max(initial=0.0)))
+    mu2 = damping * damping
+    for _ in range(max_iter or 4 * n + 4):
+        fixed = at_lo | at_hi
+        free = ~fixed
+        cand = x.copy()
+        if free.any():
+            Af = A[:, free]
+            M = Af @ Af.T
+            M.flat[:: k + 1] += mu2
+            r = b - A[:, fixed] @ x[fixed]
+            cand[free] = Af.T @ np.linalg.solve(M, r)
+        step = cand - x
+        over = free & ((cand > hi + tol) | (cand < lo - tol))
+        if over.any():
+            # Step toward cand until the first bound (x stays feasible), then fix that column.
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lim = np.where(step > 0, (hi - x) / step, (lo - x) / step)
+            lim = np.where(over, lim, np.inf)
+            j = int(np.argmin(lim))
+            alpha = min(max(float(lim[j]), 0.0), 1.0)
+            x = np.clip(x + alpha * step, lo, hi)
+            if step[j] > 0:
+                at_hi[j], x[j] = True, hi[j]
+            else:
+                at_lo[j], x[j] = True, lo[j]
+            continue
+        x = np.clip(cand, lo, hi)
+        g = A.T @ (A @ x - b) + mu2 * x            # gradient; KKT: g >= 0 at lo, g <= 0 at hi
+        bad = np.where(at_lo, -g, 0.0) + np.where(at_hi, g, 0.0)
+        j = int(np.argmax(bad))
+        if bad[j] <= tol:
+            break
+        at_lo[j] = at_hi[j] = False
+    return x, at_lo | at_hi
+
+
+def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping=0.02,
+            limits="active_set", tip_only=False):
+    """Actuator rates for the task hierarchy of Eqs. (22)-(24) inside the rate box [lo, hi].
+
+    Args:
+        J_t (3, n), pdot_t (3,): tip Jacobian and commanded tip velocity.
+        lo, hi (n,): rate bounds, (q_min - q)/dt and (q_max - q)/dt (infinite for a mobile base).
+        J_b (3, n), pdot_b (3,), lam_b: active-point task and its weight of Eq. (25), or None.
+        z (n,): constraint-avoidance vector, or None.  damping: mu of :func:`dls_pinv`.
+        limits: "active_set" (limit-aware) or "clip" (clip-only, the baseline that stalls on a bound).
+        tip_only: q_dot = q_dot_t only (the paper's two-segment prototype).
+    Returns:
+        (q_dot (n,), info) with info keys limits_bound (bool), n_saturated, lower_scale (the
+        factor applied to the body and z terms), tip_residual |J_t q_dot - pdot_t|.
+    """
+    if tip_only:
+        J_b, z = None, None
+    qt, low = task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping)
+    q = qt + low
+    n_sat, scale = 0, 1.0
+    feasible = bool(np.all(q >= lo) and np.all(q <= hi))
+    if not feasible:
+        if limits == "clip":
+            q = np.clip(q, lo, hi)
+        else:
+            tip_ok = bool(np.all(qt >= lo) and np.all(qt <= hi))
+            sat = np.zeros(q.shape, bool)
+            if not tip_ok:
+                qt, sat = box_dls(J_t, pdot_t, lo, hi, damping)
+            n_sat = int(sat.sum())
+            if n_sat and not sat.all() and (low.any() or J_b is not None):
+                # Lower-priority tasks over the free chambers only, in the tip task's null space.
+                free = ~sat
+                Jb_f = None if J_b is None else J_b[:, free]
+                pb = None if J_b is None else pdot_b - J_b @ qt
+                zf = None if z is None else z[free]
+                _, low_f = task_priority(J_t[:, free], np.zeros(3), Jb_f, pb, lam_b, zf, damping)
+                low = np.zeros_like(q)
+                low[free] = low_f
+            elif n_sat:
+                low = np.zeros_like(q)
+            # Largest s in [0, 1] with lo <= qt + s low <= hi (qt is feasible).
+            with np.errstate(divide="ignore", invalid="ignore"):
+                up = np.where(low > 0, (hi - qt) / low, np.inf)
+                dn = np.where(low < 0, (lo - qt) / low, np.inf)
+            scale = float(min(1.0, up.min(initial=np.inf), dn.min(initial=np.inf)))
+            scale = max(scale, 0.0)
+            q = np.clip(qt + scale * low, lo, hi)
+    return q, {"limits_bound": not feasible, "n_saturated": n_sat, "lower_scale": scale,
+               "tip_residual": float(np.linalg.norm(J_t @ q - pdot_t))}
