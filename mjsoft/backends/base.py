@@ -1,0 +1,190 @@
+"""The one Backend interface that the simulation and the pneumatic rig both implement.
+
+    with SimBackend(arm) as plant:          # or PneumaticBackend(arm, "/dev/ttyACM0")
+        report = plant.command(q)           # chamber lengths (3N,), m -> Report
+        telemetry = plant.read()
+    # leaving the block always vents and closes: normal exit, exception, SIGINT, SIGTERM
+
+Every command frame is logged (commanded, clipped, mapped, guarded and measured values);
+:meth:`Backend.log` returns that list and :func:`log_arrays` stacks it for a run record.
+"""
+
+from __future__ import annotations
+
+import abc
+import contextlib
+import dataclasses
+import math
+import signal
+import threading
+
+import numpy as np
+
+from mjsoft.errors import MjsoftError
+
+
+class DeviceFault(MjsoftError):
+    """The rig (or the plant) stopped being safe to drive: it has been vented. One line for people."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Report:
+    """What one ``command()`` did. Arrays are (3N,); pressures Pa, lengths m."""
+
+    seq: int
+    t: float                    # s since the backend opened
+    q_command: np.ndarray
+    q_clipped: np.ndarray
+    p_target: np.ndarray
+    p_guarded: np.ndarray       # sent on the wire / to the plant
+    p_measured: np.ndarray      # NaN when the acknowledgement was missed
+    flags: dict                 # name -> bool (3N,): length_clipped, ceiling, floor, slew
+    state: str                  # device state after the frame: VENTED, ARMED, FAULT
+    missed: bool = False        # no acknowledgement for this frame (tolerated)
+
+    @property
+    def saturated(self) -> bool:
+        return bool(any(np.any(v) for v in self.flags.values()))
+
+
+@dataclasses.dataclass(frozen=True)
+class Telemetry:
+    """A read-out without a new setpoint."""
+
+    t: float
+    p_measured: np.ndarray      # Pa (3N,)
+    q_measured: np.ndarray      # m (3N,): the sim's chamber lengths, the rig's map inverse
+    state: str
+    fault: str = "NONE"
+    tip: np.ndarray | None = None   # sim only, m (3,)
+
+
+_FRAME_ARRAYS = ("q_command", "q_clipped", "p_target", "p_guarded", "p_measured")
+_FLAG_ARRAYS = ("length_clipped", "ceiling", "floor", "slew")
+
+
+def report_entry(report: Report, **extra) -> dict:
+    """A command frame as a log entry (JSON-ready lists; NaN becomes None)."""
+    entry = {"kind": "set", "seq": report.seq, "t": report.t, "state": report.state,
+             "missed": report.missed}
+    for name in _FRAME_ARRAYS:
+        entry[name] = [None if not math.isfinite(v) else float(v) for v in getattr(report, name)]
+    for name in _FLAG_ARRAYS:
+        entry[name] = [bool(v) for v in report.flags[name]]
+    entry.update(extra)
+    return entry
+
+
+def log_arrays(log: list[dict]) -> dict[str, np.ndarray]:
+    """Stack the command frames of a log: q_command, p_guarded ... (T, 3N); t, seq, missed (T,)."""
+    sets = [e for e in log if e.get("kind") == "set"]
+    out: dict[str, np.ndarray] = {}
+    for name in _FRAME_ARRAYS:
+        rows = [[np.nan if v is None else v for v in e[name]] for e in sets]
+        out[name] = np.array(rows, dtype=float).reshape(len(sets), -1)
+    for name in _FLAG_ARRAYS:
+        out[name] = np.array([e[name] for e in sets], dtype=bool).reshape(len(sets), -1)
+    out["t"] = np.array([e["t"] for e in sets], dtype=float)
+    out["seq"] = np.array([e["seq"] for e in sets], dtype=np.int64)
+    out["missed"] = np.array([e["missed"] for e in sets], dtype=bool)
+    return out
+
+
+@contextlib.contextmanager
+def signals_raise():
+    """Inside the block SIGTERM raises SystemExit(143) (SIGINT already raises KeyboardInterrupt),
+    so ``with backend:`` unwinds and vents. Only the main thread can own signal handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _terminate(signum, frame):
+        raise SystemExit(128 + signum)
+
+    old = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+@contextlib.contextmanager
+def signals_deferred():
+    """Hold SIGINT/SIGTERM while venting so a second Ctrl-C cannot cut the vent short."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+class Backend(abc.ABC):
+    """A plant that takes chamber-length commands: the MuJoCo model or the pneumatic rig.
+
+    Use it as a context manager: entering opens (and, unless ``auto_arm=False``, arms);
+    leaving vents and closes, whatever the reason. Subclasses implement the five methods below
+    and share :class:`mjsoft.backends.pipeline.CommandPipeline` for the command stream.
+    """
+
+    auto_arm: bool = True
+
+    @abc.abstractmethod
+    def open(self) -> None:
+        """Connect (rig: serial port and handshake) or build the plant (sim)."""
+
+    @abc.abstractmethod
+    def arm(self) -> None:
+        """Allow non-zero pressures (rig: explicit ARM frame). Idempotent."""
+
+    @abc.abstractmethod
+    def command(self, lengths) -> Report:
+        """Send one chamber-length command (3N,), m. Raises InvalidCommand (nothing sent) or DeviceFault."""
+
+    @abc.abstractmethod
+    def read(self) -> Telemetry:
+        """Measured state without a new setpoint (the rig's heartbeat)."""
+
+    @abc.abstractmethod
+    def vent(self) -> None:
+        """Drop every pressure to zero now. Never raises for a lost link: it tries, logs, returns."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Release the port / plant. Vent first."""
+
+    @abc.abstractmethod
+    def log(self) -> list[dict]:
+        """Every frame so far, as JSON-ready dicts (see :func:`report_entry`)."""
+
+    def __enter__(self):
+        self._signals = signals_raise()
+        self._signals.__enter__()
+        try:
+            self.open()
+            if self.auto_arm:
+                self.arm()
+        except BaseException:
+            self._leave()
+            raise
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self._leave()
+        return False
+
+    def _leave(self) -> None:
+        try:
+            with signals_deferred():
+                try:
+                    self.vent()
+                finally:
+                    self.close()
+        finally:
+            signals = getattr(self, "_signals", None)
+            if signals is not None:
+                self._signals = None
+                signals.__exit__(None, None, None)

@@ -1,0 +1,342 @@
+"""``mjsoft drive`` (run a policy or replay a record on the rig) and ``mjsoft fake-device``.
+
+    mjsoft fake-device --pty                      # prints the pty path; Ctrl-C to stop
+    mjsoft drive --port /dev/ttyACM0 --replay renders/<record>     # asks before arming
+    mjsoft drive --dry-run --replay q.npy --out renders/try1      # in-process fake board
+
+A run writes a record folder: ``log.npz`` (q_command, q_clipped, p_target, p_guarded, p_measured
+(T, 3N), flags, t, seq, missed), ``frames.json`` (every frame on the wire, both directions, with
+the host's events) and ``metrics.json`` (summary; ``status`` is "done", "fault" or "interrupted").
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from mjsoft.errors import MjsoftError
+
+
+# --- commands to send ----------------------------------------------------------------------------
+def load_commands(path: str | os.PathLike, n: int) -> tuple[np.ndarray, dict]:
+    """Length commands (T, n), m, from a record folder (log.npz ``q_command`` + metrics.json),
+    an .npz with ``q_command``, an .npy, or a .csv (comma separated, optional header line).
+
+    Returns (q, meta) with meta the record's metrics.json (empty for plain files).
+    Raises MjsoftError naming the file for anything unreadable, mis-shaped or non-finite.
+    """
+    p = pathlib.Path(path)
+    meta: dict = {}
+    key = None
+    try:
+        if p.is_dir():
+            log = p / "log.npz"
+            if not log.is_file():
+                raise MjsoftError("a record folder needs log.npz", file=str(p))
+            metrics = p / "metrics.json"
+            if metrics.is_file():
+                meta = json.loads(metrics.read_text())
+            p, key = log, "q_command"
+        if p.suffix == ".npz":
+            key = "q_command"
+            with np.load(p) as data:
+                if key not in data:
+                    raise MjsoftError(f"no array 'q_command' (has: {', '.join(data.files)})", file=str(p))
+                q = np.asarray(data[key], dtype=float)
+        elif p.suffix == ".npy":
+            q = np.asarray(np.load(p), dtype=float)
+        elif p.suffix == ".csv":
+            try:
+                q = np.loadtxt(p, delimiter=",", ndmin=2)
+            except ValueError:
+                q = np.loadtxt(p, delimiter=",", ndmin=2, skiprows=1)
+        elif not p.exists():
+            raise MjsoftError("no such file or record folder", file=str(p))
+        else:
+            raise MjsoftError("replay needs a record folder, .npz, .npy or .csv", file=str(p))
+    except (OSError, ValueError, json.JSONDecodeError) as err:
+        raise MjsoftError(f"cannot read commands: {err}", file=str(p)) from None
+    if q.ndim != 2 or q.shape[1] != n or q.shape[0] == 0:
+        raise MjsoftError(f"expected lengths of shape (T, {n}), got {q.shape}", file=str(p), key=key)
+    bad = np.flatnonzero(~np.all(np.isfinite(q), axis=1))
+    if bad.size:
+        raise MjsoftError(f"row {bad[0]} has non-finite lengths", file=str(p), key=key)
+    return q, meta
+
+
+def task_commands(task_name: str, arm, *, max_steps: int | None = None):
+    """Length commands from the navigation policy on the task, run open loop on the model.
+
+    As in the paper's experiment (Sec. V-B), the controller runs on the kinematic model and its
+    integrated chamber lengths go to the rig. Expects (imported lazily):
+
+    * ``mjsoft.tasks.load_task(name_or_path)`` -> a task with ``.arm`` (the rig's Arm);
+    * ``mjsoft.suite.load(task, plant="kinematic")`` -> a dm_control Environment;
+    * ``mjsoft.navigation.MFIPolicy(task)`` -> callable ``TimeStep -> action``;
+    * the commanded lengths as ``timestep.observation["q_command"]`` (3N,) if the task exposes them,
+      else the action is taken as chamber-length rates (m/s) and integrated here (Eq. (24) → q).
+
+    Yields (3N,) arrays, one per control step, until the episode ends or ``max_steps``.
+    """
+    try:
+        from mjsoft import suite
+        from mjsoft.navigation import MFIPolicy
+        from mjsoft.tasks import load_task
+    except ImportError as err:
+        raise MjsoftError(f"--task needs the task suite and the navigation policy ({err}); "
+                          "use --replay", key="--task") from None
+    task = load_task(task_name)
+    task_arm = getattr(task, "arm", arm)
+    if task_arm.n_chambers != arm.n_chambers or getattr(task_arm, "planar", False):
+        raise MjsoftError(f"the task's arm '{task_arm.name}' is not the rig's fixed-base arm '{arm.name}'",
+                          key="--task")
+    env = suite.load(task, plant="kinematic")
+    policy = MFIPolicy(task)
+    dt = float(env.control_timestep())
+    ts = env.reset()
+    q = np.zeros(arm.n_chambers)
+    k = 0
+    while not ts.last() and (max_steps is None or k < max_steps):
+        action = np.asarray(policy(ts), dtype=float)
+        ts = env.step(action)
+        obs = ts.observation or {}
+        if "q_command" in obs:
+            q = np.asarray(obs["q_command"], dtype=float).reshape(-1)[-arm.n_chambers:]
+        else:
+            q = np.clip(q + dt * action[-arm.n_chambers:], arm.q_min, arm.q_max)
+        yield q.copy()
+        k += 1
+
+
+def run_commands(backend, commands, *, dt: float, clock=time.monotonic, sleep=time.sleep,
+                 on_report=None) -> int:
+    """Send each command once per period ``dt`` (late steps are not caught up). Returns the count."""
+    t0 = clock()
+    k = 0
+    for k, q in enumerate(commands, start=1):
+        report = backend.command(q)
+        if on_report is not None:
+            on_report(k, report)
+        wait = t0 + k * dt - clock()
+        if wait > 0:
+            sleep(wait)
+    return k
+
+
+# --- the record ------------------------------------------------------------------------------------
+def _jsonable(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    return obj
+
+
+def summarize(arrays: dict, *, p_max: float, max_step: float) -> dict:
+    """Headline numbers of a drive log (what the tests and a reader check first)."""
+    pg = arrays["p_guarded"]
+    steps = np.abs(np.diff(np.vstack([np.zeros((1, pg.shape[1])), pg]), axis=0)) if len(pg) else pg
+    return {
+        "n_frames": int(len(pg)),
+        "p_max": float(p_max),
+        "max_step": float(max_step),
+        "p_guarded_max": float(pg.max()) if pg.size else 0.0,
+        "p_guarded_min": float(pg.min()) if pg.size else 0.0,
+        "step_max": float(steps.max()) if steps.size else 0.0,
+        "p_measured_max": float(np.nanmax(arrays["p_measured"])) if np.isfinite(arrays["p_measured"]).any()
+        else None,
+        "frames_length_clipped": int(arrays["length_clipped"].any(axis=1).sum()),
+        "frames_ceiling": int(arrays["ceiling"].any(axis=1).sum()),
+        "frames_slew": int(arrays["slew"].any(axis=1).sum()),
+        "frames_missed": int(arrays["missed"].sum()),
+    }
+
+
+def write_record(out: pathlib.Path, log: list[dict], metrics: dict) -> pathlib.Path:
+    """log.npz + frames.json + metrics.json into ``out`` (each file written then renamed)."""
+    from mjsoft.backends.base import log_arrays
+    out.mkdir(parents=True, exist_ok=True)
+    arrays = log_arrays(log)
+    tmp = out / ".log.npz.tmp.npz"
+    np.savez(tmp, **arrays)
+    os.replace(tmp, out / "log.npz")
+    for name, obj in (("frames.json", log), ("metrics.json", metrics)):
+        tmp = out / f".{name}.tmp"
+        tmp.write_text(json.dumps(_jsonable(obj), indent=1 if name == "metrics.json" else None) + "\n")
+        os.replace(tmp, out / name)
+    return out
+
+
+# --- the commands -------------------------------------------------------------------------------------
+def _confirm(port: str, ident, arm, source: str, assume_yes: bool) -> None:
+    if assume_yes:
+        return
+    if not sys.stdin.isatty():
+        raise MjsoftError("refusing to arm a real rig without confirmation: run in a terminal or pass --yes",
+                          file=port)
+    print(f"board on {port}: firmware {ident.firmware}, protocol {ident.protocol}, "
+          f"{ident.n_channels} channels, ceiling {ident.p_max / 1e3:.0f} kPa", file=sys.stderr)
+    print(f"about to arm and drive '{arm.name}' from {source}. Keep a hand on the supply valve.",
+          file=sys.stderr)
+    answer = input("type 'arm' to arm the rig: ").strip().lower()
+    if answer != "arm":
+        raise MjsoftError("not confirmed; nothing was armed", file=port)
+
+
+def drive(args) -> int:
+    """Handler of ``mjsoft drive``."""
+    from mjsoft.arm import load_arm
+    from mjsoft.backends.base import DeviceFault, log_arrays
+    from mjsoft.backends.pipeline import InvalidCommand
+    from mjsoft.backends.pneumatic import PneumaticBackend
+
+    arm = load_arm(args.arm)
+    if arm.planar:
+        raise MjsoftError("the rig has a fixed base; pick a fixed-base arm", key="--arm")
+    if (args.port is None) == (not args.dry_run):
+        raise MjsoftError("give exactly one of --port URL or --dry-run", key="--port")
+    if args.fault and not args.dry_run:
+        raise MjsoftError("--fault injects faults into the fake board: only with --dry-run", key="--fault")
+    dt = args.dt
+    if args.replay:
+        commands, meta = load_commands(args.replay, arm.n_chambers)
+        if dt is None:
+            dt = float(meta.get("dt") or meta.get("control_timestep") or 0.02)
+        if args.steps:
+            commands = commands[: args.steps]
+        source = f"replay {args.replay} ({len(commands)} frames)"
+    else:
+        dt = 0.02 if dt is None else dt
+        commands = task_commands(args.task, arm, max_steps=args.steps)
+        source = f"task {args.task}"
+
+    board = None
+    port = args.port
+    if args.dry_run:
+        from mjsoft.backends.fake_device import Faults, FakeRegulatorBoard
+        board = FakeRegulatorBoard.on_pty(n_channels=arm.n_chambers, p_max=arm.pressure_max,
+                                          faults=Faults.parse(args.fault)).start()
+        port = board.port
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
+    out = pathlib.Path(args.out) if args.out else pathlib.Path("renders") / f"{stamp}_drive"
+    backend = PneumaticBackend(arm, port, pressure_map=args.map, dt=dt, slew_rate=args.slew_rate,
+                               ack_timeout=args.ack_timeout, auto_arm=False)
+    metrics = {"status": "interrupted", "source": source, "port": port, "dry_run": bool(args.dry_run),
+               "arm": arm.name, "map": args.map, "dt": dt, "slew_rate": args.slew_rate,
+               "started": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+               "command": sys.argv[1:]}
+    error: Exception | None = None
+    try:
+        with backend:
+            ident = backend.identity
+            metrics["device"] = {"firmware": ident.firmware, "protocol": ident.protocol,
+                                 "n_channels": ident.n_channels, "p_max": ident.p_max}
+            _confirm(port, ident, arm, source, args.yes or args.dry_run)
+            backend.arm(clear_fault=args.clear_fault)
+
+            def progress(k, report):
+                if not args.quiet and k % 50 == 0:
+                    print(f"frame {k}: p = {np.round(report.p_guarded / 1e3, 1).tolist()} kPa",
+                          file=sys.stderr)
+
+            run_commands(backend, commands, dt=dt, on_report=progress)
+        metrics["status"] = "done"
+    except (DeviceFault, InvalidCommand) as err:
+        metrics["status"] = "fault"
+        metrics["fault"] = str(err)
+        error = err
+    except MjsoftError as err:
+        metrics["status"] = "refused"
+        metrics["fault"] = str(err)
+        error = err
+    finally:
+        if board is not None:
+            board.stop()
+        metrics["ended"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+        metrics.update(summarize(log_arrays(backend.log()), p_max=backend.pipeline.p_max,
+                                 max_step=backend.pipeline.max_step))
+        write_record(out, backend.log(), metrics)
+        print(f"record: {out}", file=sys.stderr)
+    if error is not None:
+        if isinstance(error, InvalidCommand):
+            raise MjsoftError(f"{error}; the rig has been vented", key="q_command")
+        raise error
+    return 0
+
+
+def fake_device(args) -> int:
+    """Handler of ``mjsoft fake-device``."""
+    from mjsoft.arm import load_arm
+    from mjsoft.backends.fake_device import serve
+    arm = load_arm(args.arm)
+    return serve(pty=not args.tcp, tcp=args.tcp, faults=args.fault,
+                 n_channels=args.channels or arm.n_chambers,
+                 p_max=args.p_max if args.p_max is not None else arm.pressure_max,
+                 protocol=args.protocol, tau=args.tau)
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (v > 0 and math.isfinite(v)):
+        raise MjsoftError(f"must be a positive number, got {text!r}")
+    return v
+
+
+def add_cli(sub) -> None:
+    from mjsoft.backends import protocol as P
+    from mjsoft.backends.fake_device import Faults
+    from mjsoft.backends.pipeline import DEFAULT_SLEW_RATE
+
+    d = sub.add_parser("drive", help="drive the pneumatic rig with a policy or a recorded command stream",
+                       description="Run the navigation policy (--task) or replay recorded chamber lengths "
+                       "(--replay) on the rig through the safety pipeline; writes a run record.")
+    d.add_argument("--port", help="serial URL: /dev/ttyACM0, a pty path, socket://host:port")
+    d.add_argument("--dry-run", action="store_true", help="start a fake board in-process instead of a port")
+    src = d.add_mutually_exclusive_group(required=True)
+    src.add_argument("--task", help="task name or TOML file: run the navigation policy")
+    src.add_argument("--replay", help="record folder (log.npz q_command), or a .npz/.npy/.csv of (T, 3N) m")
+    d.add_argument("--arm", default="proto2", help="arm name or TOML file (default proto2)")
+    d.add_argument("--map", default="paper", choices=("paper", "calibrated"), help="pressure map")
+    d.add_argument("--dt", type=float, default=None,
+                   help="control period, s (default: the record's dt, else 0.02)")
+    d.add_argument("--slew-rate", type=float, default=DEFAULT_SLEW_RATE, help="largest pressure rate, Pa/s")
+    d.add_argument("--ack-timeout", type=float, default=0.1, help="s to wait for each acknowledgement")
+    d.add_argument("--steps", type=int, default=None, help="stop after this many frames")
+    d.add_argument("--out", help="record folder (default renders/<UTC time>_drive)")
+    d.add_argument("--yes", action="store_true", help="arm without asking (scripts)")
+    d.add_argument("--clear-fault", action="store_true", help="clear a fault the board has latched, then arm")
+    d.add_argument("--fault", action="append", default=[], metavar="NAME[=N]",
+                   help=f"with --dry-run: inject a fault into the fake board ({', '.join(Faults.NAMES)})")
+    d.add_argument("--quiet", action="store_true")
+    d.set_defaults(func=drive)
+
+    f = sub.add_parser("fake-device", help="serve a fake regulator board on a pty or loopback TCP",
+                       description="The firmware side of protocol v1 in Python with a first-order "
+                       "pressure lag; prints the URL to give to 'mjsoft drive --port'.")
+    where = f.add_mutually_exclusive_group()
+    where.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (default)")
+    where.add_argument("--tcp", metavar="HOST:PORT", help="serve on TCP, e.g. 127.0.0.1:5555")
+    f.add_argument("--arm", default="proto2", help="take channel count and ceiling from this arm")
+    f.add_argument("--channels", type=int, default=None, help="override the channel count")
+    f.add_argument("--p-max", type=float, default=None, help="override the ceiling, Pa")
+    f.add_argument("--protocol", type=int, default=P.PROTOCOL_VERSION, help="protocol version to announce")
+    f.add_argument("--tau", type=float, default=0.05, help="regulator time constant, s")
+    f.add_argument("--fault", action="append", default=[], metavar="NAME[=N]",
+                   help=f"inject a fault: {', '.join(Faults.NAMES)}")
+    f.set_defaults(func=fake_device)
