@@ -1,0 +1,304 @@
+"""MuJoCo model of a soft continuum arm: a pseudo-rigid-body (PRB) rod built with ``mujoco.MjSpec``.
+
+Layout (../shared/design/mujoco4_notes.md): every segment i of length L0_i is cut into N rigid links of
+length ds = L0_i / N. Link k carries *disc* k (k = 1..N) at its centre, i.e. at arc length k·ds; disc 0
+of segment i is the last disc of the previous segment (or the base). The joints of link k sit midway
+between disc k-1 and disc k: a universal joint (two hinges, bending) and an axial slide (extension).
+Odd links list their joints as [slide, hinge x, hinge y], even links as [hinge y, hinge x, slide]: the
+mirrored order cancels, to second order, the twist that a chain of identical universal joints picks up
+and the offset of a slide on one side of the bend. Joint stiffness is E·I/ds (hinges) and E·A_w/ds
+(slide) of the hollow tube; damping is ``DAMPING_TIME`` times the stiffness.
+
+Each chamber is a spatial tendon through sites at radius r on the discs 0..N of its own segment
+(chamber 1 at 0° on +x, 2 at 120°, 3 at 240°). A tendon through the disc centres (the *spine*) and a fixed
+tendon over the segment's slides (*axial*) carry the wall's reaction in the pressure plant (see
+:func:`build_spec`).
+
+Naming scheme (1-based segments i, links/discs k, chambers j; everything is read by name):
+
+==========================  ===============================================================
+``seg{i}_link{k}``          body and its capsule geom (collides with obstacles and floor only)
+``seg{i}_link{k}_bx/_by``   bending hinges about the link's x / y axis
+``seg{i}_link{k}_ax``       axial slide along the link axis
+``seg{i}_disc{k}``          site at the disc centre (backbone point at arc length k·ds), k = 0..N
+``seg{i}_disc{k}_ch{j}``    chamber site at radius r on disc k, k = 0..N
+``seg{i}_ch{j}``            chamber tendon, and its actuator (length servo, or pressure push)
+``seg{i}_spine``            tendon through the disc centres; actuator in the pressure plant
+``seg{i}_axial``            fixed tendon = sum of the segment's slides; actuator in the pressure plant
+``base``                    base body (planar base) with slides/actuators ``base_x``, ``base_y``
+``base_geom``               the pedestal (never collides)
+``tip``                     site at the arm tip (last disc)
+``obstacle{k}``             obstacle geoms, 0-based in scene order
+``goal``                    goal site (red; transparent when the scene has no goal)
+``floor``                   floor plane, below the base
+``front``, ``side``, ``top``  cameras
+==========================  ===============================================================
+
+Plants (``plant=``): ``"length"`` puts a position servo on every chamber tendon (ctrl = tendon target
+length, m); ``"pressure"`` pushes every chamber tendon with force p·A (ctrl = p, Pa, A = area of one
+pressure channel) and pulls the spine / pushes the axial tendon with the summed force, so that the end-cap
+load acts as the follower couple and wall tension of the continuous tube instead of a polyline that cuts
+inside the joints; ``"kinematic"`` compiles the length model and is driven by writing joint positions
+(:mod:`mjsoft.physics`). Length or pressure commands in the action units are converted by
+:mod:`mjsoft.physics`, never here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+PLANTS = ("kinematic", "length", "pressure")
+DEFAULT_LINKS = 8          # links per segment: speed/accuracy trade-off measured in `mjsoft bench model`
+DEFAULT_TIMESTEP = 0.002   # s, `discrete` integrator
+DAMPING_TIME = 0.02        # s, joint damping = DAMPING_TIME × joint stiffness
+KP_RATIO = 300.0           # length servo gain / chamber stiffness of the tube
+BASE_RANGE = 1.0           # m, planar-base travel (±) on x and y
+BASE_MASS = 0.5            # kg
+BASE_KP = 4000.0           # N/m, base slide servos
+OBSTACLE_SOLREF = (-1.0e5, -300.0)   # direct stiffness/damping: light links must not sink in
+PSI = np.deg2rad([0.0, 120.0, 240.0])
+
+ARM_RGBA = (0.95, 0.62, 0.25, 1.0)
+CHAMBER_RGBA = ((0.85, 0.2, 0.2, 1.0), (0.2, 0.7, 0.3, 1.0), (0.2, 0.35, 0.85, 1.0))
+OBSTACLE_RGBA = (0.22, 0.24, 0.28, 1.0)
+GOAL_RGBA = (0.9, 0.05, 0.05, 0.8)
+
+# contype/conaffinity: arm links collide with obstacles and floor, never with each other or the base.
+_ARM_BITS = (1, 0)
+_WORLD_BITS = (0, 1)
+
+
+def links_or_default(links_per_segment: int | None) -> int:
+    n = DEFAULT_LINKS if links_per_segment is None else int(links_per_segment)
+    if n < 2:
+        raise ValueError(f"links_per_segment must be >= 2, got {links_per_segment}")
+    return n
+
+
+def floor_height(arm) -> float:
+    """Floor plane height, m: below the pedestal so that a standing arm never touches it."""
+    return -max(0.02, 1.5 * max(s.outer_diameter for s in arm.segments))
+
+
+def chamber_stiffness(arm) -> np.ndarray:
+    """Axial stiffness of one chamber line of the tube, N/m, per segment (N,): beam theory,
+    a force F at radius r strains it by F/(E A_w) + F r²/(E I)."""
+    E = arm.material.young_modulus
+    return np.array([E / (s.length * (1.0 / s.wall_area + s.actuator_radius**2 / s.second_moment))
+                     for s in arm.segments])
+
+
+def _link_inertia(seg, density: float, n_chambers_phys: int, length: float):
+    """Mass and diagonal inertia of a hollow tube piece (chambers removed), about its centre."""
+    area = seg.wall_area - n_chambers_phys * seg.chamber_area
+    m = density * area * length
+    ro2, ri2 = (seg.outer_diameter / 2) ** 2, (seg.inner_diameter / 2) ** 2
+    ixx = m * (3.0 * (ro2 + ri2) + length**2) / 12.0
+    izz = m * (ro2 + ri2) / 2.0
+    return m, (ixx, ixx, izz)
+
+
+def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: str = "length",
+               gravity: bool = True, timestep: float | None = None) -> mujoco.MjSpec:
+    """Build the MjSpec of ``arm`` in ``scene``.
+
+    Args:
+        arm: :class:`mjsoft.arm.Arm` (fixed or planar base).
+        scene: :class:`mjsoft.scene.Scene` or None (floor only).
+        links_per_segment: N rigid links per segment (default :data:`DEFAULT_LINKS`).
+        plant: "kinematic" | "length" | "pressure" (selects the chamber actuators).
+        gravity: gravity on (−9.81 m/s² along −z) or off.
+        timestep: s (default :data:`DEFAULT_TIMESTEP`).
+    Returns:
+        An uncompiled ``mujoco.MjSpec``; :func:`build_model` compiles it.
+    """
+    from mjsoft.scene import Scene
+
+    if plant not in PLANTS:
+        raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
+    n_links = links_or_default(links_per_segment)
+    scene = Scene() if scene is None else scene
+    dt = DEFAULT_TIMESTEP if timestep is None else float(timestep)
+    total = arm.total_length
+    spec = mujoco.MjSpec()
+    spec.modelname = f"mjsoft_{arm.name}"
+    opt = spec.option
+    opt.timestep = dt
+    opt.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
+    opt.solver = mujoco.mjtSolver.mjSOL_CG
+    opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+    opt.gravity = (0.0, 0.0, -9.81 if gravity else 0.0)
+    spec.compiler.autolimits = True
+    _visuals(spec, total)
+
+    world = spec.worldbody
+    zf = floor_height(arm)
+    if scene.floor:
+        world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=(0, 0, zf),
+                       size=(max(1.0, 3 * total), max(1.0, 3 * total), 0.05), material="floor_mat",
+                       contype=_WORLD_BITS[0], conaffinity=_WORLD_BITS[1])
+    world.add_light(name="key", pos=(0.5 * total, -0.8 * total, 2.5 * total), dir=(-0.2, 0.3, -1.0),
+                    type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, diffuse=(0.7, 0.7, 0.7),
+                    specular=(0.2, 0.2, 0.2), castshadow=True)
+    world.add_light(name="fill", pos=(-total, total, 2.0 * total), dir=(0.4, -0.4, -1.0),
+                    type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, diffuse=(0.3, 0.3, 0.3),
+                    castshadow=False)
+    _cameras(world, total)
+
+    # Base: the pedestal never collides (an accidental base contact halves the speed).
+    r_out = arm.segments[0].outer_diameter / 2
+    if arm.planar:
+        parent = world.add_body(name="base", pos=(0, 0, 0))
+        parent.explicitinertial = True
+        parent.mass = BASE_MASS
+        parent.ipos = (0, 0, zf / 2)
+        parent.inertia = (BASE_MASS * 0.01, BASE_MASS * 0.01, BASE_MASS * 0.01)
+        for axis_name, axis in (("base_x", (1, 0, 0)), ("base_y", (0, 1, 0))):
+            parent.add_joint(name=axis_name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis,
+                             damping=[1.0, 0, 0])
+    else:
+        parent = world
+    parent.add_geom(name="base_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=(0, 0, zf / 2),
+                    size=(2.0 * r_out, abs(zf) / 2, 0), material="base_mat", contype=0, conaffinity=0)
+
+    E = arm.material.young_modulus
+    n_phys = 3 * arm.actuation.chambers_per_actuator
+    disc_z = 0.0        # position of the parent's last disc along its own z axis
+    for i, seg in enumerate(arm.segments, start=1):
+        ds = seg.length / n_links
+        nxt = arm.segments[i].length / n_links if i < arm.n_segments else 0.0
+        k_bend = E * seg.second_moment / ds
+        k_axial = E * seg.wall_area / ds
+        _disc_sites(parent, i, 0, seg.actuator_radius, disc_z)
+        for k in range(1, n_links + 1):
+            pos = (0, 0, disc_z + ds / 2) if k == 1 else (0, 0, ds)
+            body = parent.add_body(name=f"seg{i}_link{k}", pos=pos)
+            # Mass and inertia of the tube between this link's two joints (half links at the tip).
+            last = k == n_links
+            ahead = (nxt / 2 if nxt else 0.0) if last else ds / 2
+            m, inertia = _link_inertia(seg, arm.material.density, n_phys, ds / 2 + ahead)
+            body.explicitinertial = True
+            body.mass = m
+            body.ipos = (0, 0, (ds / 2 + ahead) / 2)
+            body.inertia = inertia
+            slide = dict(name=f"seg{i}_link{k}_ax", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(0, 0, 1),
+                         stiffness=[k_axial, 0, 0], damping=[DAMPING_TIME * k_axial, 0, 0])
+            hinges = [dict(name=f"seg{i}_link{k}_b{a}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=ax,
+                           stiffness=[k_bend, 0, 0], damping=[DAMPING_TIME * k_bend, 0, 0])
+                      for a, ax in (("x", (1, 0, 0)), ("y", (0, 1, 0)))]
+            order = [slide, *hinges] if k % 2 else [*hinges[::-1], slide]
+            for j in order:
+                body.add_joint(**j)
+            end = ds / 2 + ahead
+            body.add_geom(name=f"seg{i}_link{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                          fromto=(0, 0, 0, 0, 0, max(end, 1e-4)), size=(seg.outer_diameter / 2, 0, 0),
+                          material="arm_mat", contype=_ARM_BITS[0], conaffinity=_ARM_BITS[1],
+                          group=0)
+            _disc_sites(body, i, k, seg.actuator_radius, ds / 2)
+            parent = body
+        disc_z = ds / 2
+        for j in range(1, 4):
+            t = spec.add_tendon(name=f"seg{i}_ch{j}", width=0.15 * seg.chamber_diameter,
+                                rgba=CHAMBER_RGBA[j - 1])
+            for k in range(n_links + 1):
+                t.wrap_site(f"seg{i}_disc{k}_ch{j}")
+        t = spec.add_tendon(name=f"seg{i}_spine", width=1e-4, rgba=(1, 1, 1, 0))
+        for k in range(n_links + 1):
+            t.wrap_site(f"seg{i}_disc{k}")
+        t = spec.add_tendon(name=f"seg{i}_axial")
+        for k in range(1, n_links + 1):
+            t.wrap_joint(f"seg{i}_link{k}_ax", 1.0)
+    parent.add_site(name="tip", pos=(0, 0, disc_z), size=(0.004, 0, 0), rgba=(1, 1, 1, 0.6))
+
+    _actuators(spec, arm, plant)
+    _scene_objects(spec, scene, total)
+    return spec
+
+
+def build_model(arm, scene=None, *, links_per_segment: int | None = None, plant: str = "length",
+                gravity: bool = True, timestep: float | None = None) -> mujoco.MjModel:
+    """Compile :func:`build_spec` (same arguments) into a ``mujoco.MjModel``."""
+    return build_spec(arm, scene, links_per_segment=links_per_segment, plant=plant, gravity=gravity,
+                      timestep=timestep).compile()
+
+
+def _disc_sites(body, i: int, k: int, r: float, z: float) -> None:
+    body.add_site(name=f"seg{i}_disc{k}", pos=(0, 0, z), size=(0.001, 0, 0), rgba=(1, 1, 1, 0), group=4)
+    for j, psi in enumerate(PSI, start=1):
+        body.add_site(name=f"seg{i}_disc{k}_ch{j}", pos=(r * math.cos(psi), r * math.sin(psi), z),
+                      size=(0.0012, 0, 0), rgba=CHAMBER_RGBA[j - 1], group=4)
+
+
+def _actuators(spec, arm, plant: str) -> None:
+    if arm.planar:
+        for name in ("base_x", "base_y"):
+            a = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                                  ctrlrange=(-BASE_RANGE, BASE_RANGE))
+            a.set_to_position(kp=BASE_KP, dampratio=1.0)
+    k_ch = chamber_stiffness(arm)
+    areas = arm.actuator_area
+    pmax = arm.pressure_max
+    for i, seg in enumerate(arm.segments, start=1):
+        for j in range(1, 4):
+            name = f"seg{i}_ch{j}"
+            a = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_TENDON)
+            if plant == "pressure":
+                a.gainprm[0] = areas[i - 1]
+                a.ctrlrange = (0.0, pmax)
+            else:
+                a.set_to_position(kp=KP_RATIO * k_ch[i - 1], dampratio=1.0)
+                a.ctrlrange = (0.5 * (seg.length + seg.l_min), seg.length + seg.l_max)
+        if plant == "pressure":
+            for name, sign in ((f"seg{i}_spine", -1.0), (f"seg{i}_axial", 1.0)):
+                a = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_TENDON)
+                a.gainprm[0] = sign * areas[i - 1]
+                a.ctrlrange = (0.0, 3.0 * pmax)
+
+
+def _scene_objects(spec, scene, total: float) -> None:
+    shapes = {"box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+              "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER}
+    for k, ob in enumerate(scene.obstacles):
+        size = list(ob.size) + [0.0] * (3 - len(ob.size))
+        g = spec.worldbody.add_geom(name=f"obstacle{k}", type=shapes[ob.shape], pos=ob.position,
+                                    size=size, material="obstacle_mat", contype=_WORLD_BITS[0],
+                                    conaffinity=_WORLD_BITS[1], solref=OBSTACLE_SOLREF)
+        g.alt.euler = ob.euler
+    if scene.goal is not None:
+        pos, rgba = scene.goal, GOAL_RGBA
+    else:
+        pos, rgba = (0.0, 0.0, total), (1, 0, 0, 0)
+    spec.worldbody.add_site(name="goal", pos=pos, size=(max(scene.goal_tolerance, 0.004), 0, 0),
+                            rgba=rgba)
+
+
+def _cameras(world, total: float) -> None:
+    h = 0.55 * total
+    d = 2.6 * total
+    world.add_camera(name="front", pos=(0, -d, h), xyaxes=(1, 0, 0, 0, 0, 1), fovy=45)
+    world.add_camera(name="side", pos=(d, 0, h), xyaxes=(0, 1, 0, 0, 0, 1), fovy=45)
+    world.add_camera(name="top", pos=(0, 0, 2.2 * d), xyaxes=(1, 0, 0, 0, 1, 0), fovy=45)
+    world.add_camera(name="oblique", pos=(0.7 * d, -0.7 * d, 1.4 * total),
+                     xyaxes=(0.7071, 0.7071, 0, -0.35, 0.35, 0.87), fovy=45)
+
+
+def _visuals(spec, total: float) -> None:
+    g = spec.visual.global_
+    g.offwidth, g.offheight = 1280, 720
+    spec.visual.quality.shadowsize = 2048
+    spec.stat.center = (0, 0, 0.5 * total)
+    spec.stat.extent = 1.5 * total
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=(0.55, 0.7, 0.9),
+                     rgb2=(0.05, 0.08, 0.15), width=256, height=256)
+    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=(0.82, 0.82, 0.8),
+                     rgb2=(0.68, 0.68, 0.66), width=256, height=256)
+    floor = spec.add_material(name="floor_mat", texrepeat=(8, 8), reflectance=0.05)
+    floor.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+    spec.add_material(name="arm_mat", rgba=ARM_RGBA, specular=0.3, shininess=0.3)
+    spec.add_material(name="base_mat", rgba=(0.35, 0.35, 0.38, 1.0))
+    spec.add_material(name="obstacle_mat", rgba=OBSTACLE_RGBA, specular=0.2)
