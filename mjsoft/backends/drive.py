@@ -72,18 +72,20 @@ def load_commands(path: str | os.PathLike, n: int) -> tuple[np.ndarray, dict]:
 
 
 def task_commands(task_name: str, arm, *, max_steps: int | None = None):
-    """Length commands from the navigation policy on the task, run open loop on the model.
+    """Length commands from the MFI policy on the task, run open loop on the model.
 
-    As in the paper's experiment (Sec. V-B), the controller runs on the kinematic model and its
-    integrated chamber lengths go to the rig. Expects (imported lazily):
+    As in the paper's experiment (Sec. V-B), the controller runs on the model (the obstacle is
+    simulated) and the chamber lengths it integrates (Eq. (24) -> q) go to the rig. Expects,
+    imported lazily:
 
-    * ``mjsoft.tasks.load_task(name_or_path)`` -> a task with ``.arm`` (the rig's Arm);
-    * ``mjsoft.suite.load(task, plant="kinematic")`` -> a dm_control Environment;
-    * ``mjsoft.navigation.MFIPolicy(task)`` -> callable ``TimeStep -> action``;
-    * the commanded lengths as ``timestep.observation["q_command"]`` (3N,) if the task exposes them,
-      else the action is taken as chamber-length rates (m/s) and integrated here (Eq. (24) → q).
+    * ``mjsoft.tasks.load_task(name_or_path)`` -> a task with ``.arm`` (the rig's fixed-base Arm)
+      and optionally ``.policy_params`` (MFIParams or a dict);
+    * ``mjsoft.suite.load(task, plant="kinematic")`` -> a dm_control Environment whose action is the
+      commanded chamber lengths (3N,), m, with ``control_timestep()``;
+    * ``mjsoft.navigation.MFIPolicy(arm, dt=, params=)`` -> callable ``TimeStep -> q`` (3N,), m.
 
-    Yields (3N,) arrays, one per control step, until the episode ends or ``max_steps``.
+    Returns (dt, commands): the task's control period, s, and an iterator of (3N,) arrays, one
+    per control step, until the episode ends or ``max_steps``.
     """
     try:
         from mjsoft import suite
@@ -98,21 +100,19 @@ def task_commands(task_name: str, arm, *, max_steps: int | None = None):
         raise MjsoftError(f"the task's arm '{task_arm.name}' is not the rig's fixed-base arm '{arm.name}'",
                           key="--task")
     env = suite.load(task, plant="kinematic")
-    policy = MFIPolicy(task)
     dt = float(env.control_timestep())
-    ts = env.reset()
-    q = np.zeros(arm.n_chambers)
-    k = 0
-    while not ts.last() and (max_steps is None or k < max_steps):
-        action = np.asarray(policy(ts), dtype=float)
-        ts = env.step(action)
-        obs = ts.observation or {}
-        if "q_command" in obs:
-            q = np.asarray(obs["q_command"], dtype=float).reshape(-1)[-arm.n_chambers:]
-        else:
-            q = np.clip(q + dt * action[-arm.n_chambers:], arm.q_min, arm.q_max)
-        yield q.copy()
-        k += 1
+    policy = MFIPolicy(task_arm, dt=dt, params=getattr(task, "policy_params", None))
+
+    def commands():
+        ts = env.reset()
+        k = 0
+        while not ts.last() and (max_steps is None or k < max_steps):
+            q = np.asarray(policy(ts), dtype=float)
+            ts = env.step(q)
+            yield q.copy()
+            k += 1
+
+    return dt, commands()
 
 
 def run_commands(backend, commands, *, dt: float, clock=time.monotonic, sleep=time.sleep,
@@ -219,14 +219,14 @@ def drive(args) -> int:
             commands = commands[: args.steps]
         source = f"replay {args.replay} ({len(commands)} frames)"
     else:
-        dt = 0.02 if dt is None else dt
-        commands = task_commands(args.task, arm, max_steps=args.steps)
+        task_dt, commands = task_commands(args.task, arm, max_steps=args.steps)
+        dt = task_dt if dt is None else dt
         source = f"task {args.task}"
 
     board = None
     port = args.port
     if args.dry_run:
-        from mjsoft.backends.fake_device import Faults, FakeRegulatorBoard
+        from mjsoft.backends.fake_device import FakeRegulatorBoard, Faults
         board = FakeRegulatorBoard.on_pty(n_channels=arm.n_chambers, p_max=arm.pressure_max,
                                           faults=Faults.parse(args.fault)).start()
         port = board.port
