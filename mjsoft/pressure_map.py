@@ -12,11 +12,13 @@ Two maps, both linear, ``p = K·q + offset`` with a block-diagonal ``K`` (one 3�
 
   The inverse splits into the mean (extension) mode and the differential (bending) mode:
 
-      p_j = E·A_w/(L0·A) · l̄  +  2·E·I/(3·L0·A·r²) · (l_j − l̄),        l̄ = (l_1 + l_2 + l_3)/3
+      p_j = E·A_w/(3·L0·A) · l̄  +  2·E·I/(3·L0·A·r²) · (l_j − l̄),        l̄ = (l_1 + l_2 + l_3)/3
 
-  so the paper's map is right for pure extension and over-pressurises bending by the factor
-  3·r²·A_w/(2·I) (3.2 for the 23/9 mm tube at r = 9 mm). It is a formula of the arm's parameters, valid
-  for any arm file, not a fit to the shipped ones.
+  The paper's map lets each chamber stretch the whole wall alone: it over-pressurises pure extension by
+  3 (three chambers share one wall) and bending by 3·r²·A_w/(2·I) (3.2 for the 23/9 mm tube at
+  r = 9 mm). Where 2·I > r²·A_w a corner of the box (one chamber short, the others long) asks for a
+  negative pressure; the plant clips it at 0. The map is a formula of the arm's parameters, valid for
+  any arm file, not a fit to the shipped ones.
 
 Units: q in m (chamber length changes, shape (3N,)), p in Pa (one pressure per channel, (3N,)).
 """
@@ -85,7 +87,7 @@ def calibrated_map(arm) -> PressureMap:
     K = np.zeros((n, n))
     mean = np.full((3, 3), 1.0 / 3.0)
     for i, (seg, A) in enumerate(zip(arm.segments, arm.actuator_area)):
-        a = E * seg.wall_area / (seg.length * A)                                       # extension mode
+        a = E * seg.wall_area / (3.0 * seg.length * A)                                 # extension mode
         b = 2.0 * E * seg.second_moment / (3.0 * seg.length * A * seg.actuator_radius**2)  # bending modes
         K[3 * i:3 * i + 3, 3 * i:3 * i + 3] = a * mean + b * (np.eye(3) - mean)
     return PressureMap("calibrated", K, np.zeros(n))
