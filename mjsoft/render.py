@@ -524,7 +524,7 @@ def add_cli(subparsers) -> None:
     p.add_argument("--video", type=pathlib.Path, help="output video (.mp4 or .gif)")
     p.add_argument("--camera", default=DEFAULT_CAMERA, help="camera name in the model, or 'free' "
                    f"(default {DEFAULT_CAMERA})")
-    p.add_argument("--size", default="%dx%d" % DEFAULT_SIZE, help="WxH pixels (default 640x480)")
+    p.add_argument("--size", default="{}x{}".format(*DEFAULT_SIZE), help="WxH pixels (default 640x480)")
     p.add_argument("--fps", type=float, default=DEFAULT_FPS, help=f"frames per second (default {DEFAULT_FPS:g})")
     p.add_argument("--still", type=pathlib.Path, help="also write the last frame as a PNG")
     p.add_argument("--gif", type=pathlib.Path, help="also write a small 320x240 10 fps GIF")

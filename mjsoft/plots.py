@@ -1,0 +1,177 @@
+"""Comparison plots like the paper's Figs. 4 and 6: (a) the tip trajectory in 3-D and (b) the tip's
+position error against time, MFI in blue and APF in red, goal and obstacles marked.
+
+Matplotlib with the Agg backend (no display needed). Inputs are run records or their log arrays.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+from collections.abc import Mapping
+
+import numpy as np
+
+COLOURS = {"MFI": "tab:blue", "APF": "tab:red"}
+OTHER_COLOURS = ("tab:green", "tab:purple", "tab:orange", "tab:brown")
+OBSTACLE_COLOUR = "0.35"
+
+
+def _log_and_scene(value):
+    """(log arrays, scene or None) of a record path, a Record, or a dict of log arrays."""
+    from mjsoft.record import Record, load_record
+
+    if isinstance(value, (str, os.PathLike)):
+        value = load_record(value)
+    if isinstance(value, Record):
+        return value.log, _scene_of(value)
+    if isinstance(value, Mapping):
+        return value, None
+    raise TypeError(f"expected a record path, Record or dict of log arrays, got {type(value).__name__}")
+
+
+def _scene_of(record):
+    """The record's Scene from its task.toml, or None where the task cannot be loaded."""
+    try:
+        from mjsoft.tasks import load_task
+        return load_task(record.task_file).scene
+    except Exception:  # noqa: BLE001 - obstacles are decoration here; a plot without them still helps
+        return None
+
+
+def rotation_xyz(euler) -> np.ndarray:
+    """MuJoCo's default euler convention (eulerseq "xyz", rotating axes): R = Rx(a) Ry(b) Rz(c)."""
+    a, b, c = euler
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
+    rz = np.array([[cc, -sc, 0], [sc, cc, 0], [0, 0, 1]])
+    return rx @ ry @ rz
+
+
+def _draw_obstacle(ax, ob, lo, hi) -> None:
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    pos, size, rot = np.asarray(ob.position, float), np.asarray(ob.size, float), rotation_xyz(ob.euler)
+    if ob.shape == "box":
+        if not np.any(ob.euler):  # axis-aligned: clip to the view, so a wide wall does not swamp the plot
+            bmin, bmax = np.maximum(pos - size, lo), np.minimum(pos + size, hi)
+            if np.any(bmin > bmax):
+                return
+            pos, size = (bmin + bmax) / 2, (bmax - bmin) / 2
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        corners = pos + (signs * size) @ rot.T
+        faces = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]]
+        ax.add_collection3d(Poly3DCollection([corners[f] for f in faces], facecolor=OBSTACLE_COLOUR,
+                                             edgecolor="0.2", linewidth=0.3, alpha=0.35))
+        return
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, 1, 12))
+    r = size[0]
+    if ob.shape == "sphere":
+        local = np.stack([r * np.cos(u) * np.sin(np.pi * v), r * np.sin(u) * np.sin(np.pi * v),
+                          r * np.cos(np.pi * v)], axis=-1)
+    else:  # cylinder or capsule along the local z axis, half-length size[1]
+        half = size[1]
+        z = (2 * v - 1) * half
+        rad = np.full_like(v, r)
+        if ob.shape == "capsule":  # hemispherical caps: stretch the parameter range past the ends
+            s = (2 * v - 1) * (half + r)
+            z = s
+            rad = np.sqrt(np.clip(r ** 2 - np.clip(np.abs(s) - half, 0, None) ** 2, 0, None))
+        local = np.stack([rad * np.cos(u), rad * np.sin(u), z], axis=-1)
+    world = pos + local @ rot.T
+    ax.plot_surface(world[..., 0], world[..., 1], world[..., 2], color=OBSTACLE_COLOUR, alpha=0.35,
+                    linewidth=0)
+
+
+def plot_comparison(records: Mapping[str, str | os.PathLike | Mapping], out_stem: str | os.PathLike, *,
+                    scene=None, title: str | None = None) -> list[pathlib.Path]:
+    """Write ``<out_stem>.png`` and ``<out_stem>.svg``: (a) tip trajectories in 3-D, (b) position error.
+
+    Args:
+        records: label ("MFI", "APF", ...) -> record folder, Record, or dict of log arrays with at least
+            ``time`` (T,) s, ``tip_measured`` (T, 3) m and ``goal`` (3,) m.
+        out_stem: output path without suffix.
+        scene: a :class:`mjsoft.scene.Scene` whose obstacles to draw; default the first record's task.
+        title: figure title.
+
+    Returns:
+        The written paths, PNG then SVG.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    if not records:
+        raise ValueError("plot_comparison needs at least one record")
+    runs = {}
+    for name, value in records.items():
+        log, rec_scene = _log_and_scene(value)
+        scene = scene if scene is not None else rec_scene
+        runs[name] = log
+    goal = next((np.asarray(log["goal"], float) for log in runs.values()
+                 if "goal" in log and np.all(np.isfinite(log["goal"]))), None)
+
+    fig = plt.figure(figsize=(11, 4.6))
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    ax2 = fig.add_subplot(1, 2, 2)
+    points = [goal[None]] if goal is not None else []
+    others = iter(OTHER_COLOURS)
+    for name, log in runs.items():
+        colour = COLOURS.get(name) or next(others, "k")
+        tip = np.asarray(log["tip_measured"], float)
+        t = np.asarray(log["time"], float)
+        ok = np.all(np.isfinite(tip), axis=1)
+        tip, t = tip[ok], t[ok]
+        if not len(tip):
+            continue
+        points.append(tip)
+        ax3.plot(tip[:, 0], tip[:, 1], tip[:, 2], color=colour, lw=1.6, label=name)
+        ax3.scatter(*tip[0], color=colour, marker="o", s=18)
+        ax3.scatter(*tip[-1], color=colour, marker="x", s=30)
+        g = np.asarray(log.get("goal", goal), float) if goal is not None else None
+        if g is not None:
+            ax2.plot(t - t[0], 1e3 * np.linalg.norm(tip - g, axis=1), color=colour, lw=1.6, label=name)
+    if goal is not None:
+        ax3.scatter(*goal, color="k", marker="*", s=120, label="goal", depthshade=False)
+    if points:
+        allp = np.concatenate(points)
+        lo, hi = allp.min(axis=0), allp.max(axis=0)
+        pad = 0.1 * max(float(np.max(hi - lo)), 1e-3)
+        lo, hi = lo - pad, hi + pad
+        if scene is not None:
+            for ob in scene.obstacles:
+                _draw_obstacle(ax3, ob, lo, hi)
+        ax3.set_xlim(lo[0], hi[0])
+        ax3.set_ylim(lo[1], hi[1])
+        ax3.set_zlim(lo[2], hi[2])
+        ax3.set_box_aspect(hi - lo)  # equal scale on the three axes
+    ax3.set_xlabel("x (m)")
+    ax3.set_ylabel("y (m)")
+    ax3.set_zlabel("z (m)")
+    ax3.set_title("(a) tip trajectory")
+    ax3.legend(loc="upper left", fontsize=8)
+    if scene is not None and getattr(scene, "goal_tolerance", None):
+        ax2.axhline(1e3 * scene.goal_tolerance, color="0.5", ls="--", lw=0.8, label="tolerance")
+    ax2.set_xlabel("time (s)")
+    ax2.set_ylabel("position error (mm)")
+    ax2.set_title("(b) position error")
+    ax2.set_ylim(bottom=0)
+    ax2.grid(True, alpha=0.3)
+    ax2.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+
+    stem = pathlib.Path(out_stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    written = []
+    for suffix in (".png", ".svg"):
+        path = stem.with_name(stem.name + suffix)
+        tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{suffix}")
+        fig.savefig(tmp, dpi=150, format=suffix[1:])
+        os.replace(tmp, path)
+        written.append(path)
+    plt.close(fig)
+    return written
