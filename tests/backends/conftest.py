@@ -1,0 +1,58 @@
+"""Fixtures for the backend tests: a fake regulator board on a real pty, the proto2 arm."""
+
+import contextlib
+
+import numpy as np
+import pytest
+
+from mjsoft import load_arm
+from mjsoft.backends.fake_device import FakeRegulatorBoard
+from mjsoft.backends.pneumatic import PneumaticBackend
+
+
+@pytest.fixture(scope="session")
+def arm():
+    return load_arm("proto2")
+
+
+@pytest.fixture
+def board_factory(arm):
+    """board_factory(**kwargs) -> a started FakeRegulatorBoard on a pty (stopped after the test)."""
+    boards = []
+
+    def make(**kwargs):
+        kwargs.setdefault("n_channels", arm.n_chambers)
+        kwargs.setdefault("p_max", arm.pressure_max)
+        board = FakeRegulatorBoard.on_pty(**kwargs).start()
+        boards.append(board)
+        return board
+
+    yield make
+    for b in boards:
+        b.stop()
+
+
+@pytest.fixture
+def board(board_factory):
+    return board_factory()
+
+
+@pytest.fixture
+def rig_on(arm):
+    """rig_on(board, **kwargs): a context manager giving an armed PneumaticBackend on the board's
+    pty, with test-sized timeouts."""
+
+    @contextlib.contextmanager
+    def on(board, *, arm=arm, **kwargs):
+        kwargs.setdefault("ack_timeout", 0.05)
+        kwargs.setdefault("boot_timeout", 1.0)
+        with PneumaticBackend(arm, board.port, **kwargs) as rig:
+            yield rig
+
+    return on
+
+
+@pytest.fixture
+def q_mid(arm):
+    """A mid-range length command (3N,), m."""
+    return np.asarray(arm.l_mid, dtype=float)
