@@ -71,37 +71,31 @@ def load_commands(path: str | os.PathLike, n: int) -> tuple[np.ndarray, dict]:
     return q, meta
 
 
-def task_commands(task_name: str, arm, *, max_steps: int | None = None):
+def task_commands(task_name: str, *, max_steps: int | None = None, seed: int = 0):
     """Length commands from the MFI policy on the task, run open loop on the model.
 
     As in the paper's experiment (Sec. V-B), the controller runs on the model (the obstacle is
-    simulated) and the chamber lengths it integrates (Eq. (24) -> q) go to the rig. Expects,
-    imported lazily:
+    simulated, sensed only within r_l2) and the chamber lengths it integrates (Eq. (24) -> q) go
+    to the rig. Uses, imported lazily: ``mjsoft.tasks.load_task`` (a Task with ``.arm``,
+    ``.control_dt``, ``.controller_overrides("mfi")``), ``mjsoft.suite.make_environment(task,
+    random=, plant="kinematic")`` (a dm_control Environment whose action is the commanded chamber
+    lengths (3N,), m) and ``mjsoft.navigation.MFIPolicy(arm, dt=, params=)`` (``TimeStep -> q``).
 
-    * ``mjsoft.tasks.load_task(name_or_path)`` -> a task with ``.arm`` (the rig's fixed-base Arm)
-      and optionally ``.policy_params`` (MFIParams or a dict);
-    * ``mjsoft.suite.load(task, plant="kinematic")`` -> a dm_control Environment whose action is the
-      commanded chamber lengths (3N,), m, with ``control_timestep()``;
-    * ``mjsoft.navigation.MFIPolicy(arm, dt=, params=)`` -> callable ``TimeStep -> q`` (3N,), m.
-
-    Returns (dt, commands): the task's control period, s, and an iterator of (3N,) arrays, one
-    per control step, until the episode ends or ``max_steps``.
+    Returns (arm, dt, commands): the task's arm, its control period (s) and an iterator of (3N,)
+    arrays, one per control step, until the episode ends or ``max_steps``.
     """
     try:
-        from mjsoft import suite
+        from mjsoft import suite, tasks
         from mjsoft.navigation import MFIPolicy
-        from mjsoft.tasks import load_task
     except ImportError as err:
         raise MjsoftError(f"--task needs the task suite and the navigation policy ({err}); "
                           "use --replay", key="--task") from None
-    task = load_task(task_name)
-    task_arm = getattr(task, "arm", arm)
-    if task_arm.n_chambers != arm.n_chambers or getattr(task_arm, "planar", False):
-        raise MjsoftError(f"the task's arm '{task_arm.name}' is not the rig's fixed-base arm '{arm.name}'",
-                          key="--task")
-    env = suite.load(task, plant="kinematic")
-    dt = float(env.control_timestep())
-    policy = MFIPolicy(task_arm, dt=dt, params=getattr(task, "policy_params", None))
+    task = tasks.load_task(task_name)
+    if task.arm.planar:
+        raise MjsoftError(f"task '{task.name}' has a planar base; the rig's base is fixed", key="--task")
+    env = suite.make_environment(task, random=seed, plant="kinematic")
+    dt = float(task.control_dt)
+    policy = MFIPolicy(task.arm, dt=dt, params=task.controller_overrides("mfi"))
 
     def commands():
         ts = env.reset()
@@ -112,7 +106,7 @@ def task_commands(task_name: str, arm, *, max_steps: int | None = None):
             yield q.copy()
             k += 1
 
-    return dt, commands()
+    return task.arm, dt, commands()
 
 
 def run_commands(backend, commands, *, dt: float, clock=time.monotonic, sleep=time.sleep,
@@ -219,7 +213,7 @@ def drive(args) -> int:
             commands = commands[: args.steps]
         source = f"replay {args.replay} ({len(commands)} frames)"
     else:
-        task_dt, commands = task_commands(args.task, arm, max_steps=args.steps)
+        arm, task_dt, commands = task_commands(args.task, max_steps=args.steps, seed=args.seed)
         dt = task_dt if dt is None else dt
         source = f"task {args.task}"
 
@@ -311,7 +305,8 @@ def add_cli(sub) -> None:
     src = d.add_mutually_exclusive_group(required=True)
     src.add_argument("--task", help="task name or TOML file: run the navigation policy")
     src.add_argument("--replay", help="record folder (log.npz q_command), or a .npz/.npy/.csv of (T, 3N) m")
-    d.add_argument("--arm", default="proto2", help="arm name or TOML file (default proto2)")
+    d.add_argument("--arm", default="proto2", help="arm name or TOML file (default proto2; --task uses the task's)")
+    d.add_argument("--seed", type=int, default=0, help="--task: the episode's random seed")
     d.add_argument("--map", default="paper", choices=("paper", "calibrated"), help="pressure map")
     d.add_argument("--dt", type=float, default=None,
                    help="control period, s (default: the record's dt, else 0.02)")

@@ -24,16 +24,23 @@ class SimBackend(Backend):
             ``tip_position()``, ``timestep()``); default: ``SoftArmPhysics.build(arm, scene,
             plant="pressure")`` on :meth:`open`.
         scene: passed to ``SoftArmPhysics.build``.
-        pressure_map: the map used for both directions (default the paper's, which the pressure
-            plant itself assumes).  dt: control period, s.  slew_rate: Pa/s.
+        pressure_map: ``"paper"`` | ``"calibrated"``: the map of the pipeline *and* of the plant (the
+            pressure plant maps lengths back with its own map, so the two must agree). Default: the
+            given physics' own map, else the paper's.  dt: control period, s.  slew_rate: Pa/s.
+        build_kwargs: more ``SoftArmPhysics.build`` arguments (``links_per_segment``, ``gravity`` ...).
     """
 
-    def __init__(self, arm, physics=None, *, scene=None, pressure_map="paper", dt: float = DEFAULT_DT,
-                 slew_rate: float = DEFAULT_SLEW_RATE, **build_kwargs):
+    def __init__(self, arm, physics=None, *, scene=None, pressure_map: str | None = None,
+                 dt: float = DEFAULT_DT, slew_rate: float = DEFAULT_SLEW_RATE, **build_kwargs):
         self.arm_params = arm
         self.physics = physics
         self.scene = scene
         self.build_kwargs = build_kwargs
+        if pressure_map is None:
+            own = getattr(physics, "pressure_map", None)
+            pressure_map = own if own is not None else "paper"
+        if isinstance(pressure_map, str):
+            self.build_kwargs.setdefault("pressure_map", pressure_map)
         self.pipeline = CommandPipeline(arm, pressure_map, dt=dt, slew_rate=slew_rate)
         self.n = arm.n_chambers
         self.state = "CLOSED"
