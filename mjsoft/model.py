@@ -3,10 +3,12 @@
 Layout (../shared/design/mujoco4_notes.md): every segment i of length L0_i is cut into N rigid links of
 length ds = L0_i / N. Link k carries *disc* k (k = 1..N) at its centre, i.e. at arc length k·ds; disc 0
 of segment i is the last disc of the previous segment (or the base). The joints of link k sit midway
-between disc k-1 and disc k: a universal joint (two hinges, bending) and an axial slide (extension).
-Odd links list their joints as [slide, hinge x, hinge y], even links as [hinge y, hinge x, slide]: the
-mirrored order cancels, to second order, the twist that a chain of identical universal joints picks up
-and the offset of a slide on one side of the bend. Joint stiffness is E·I/ds (hinges) and E·A_w/ds
+between disc k-1 and disc k: hinges about x and y (bending), a hinge about z (torsion) and an axial
+slide (extension). Without the torsion hinge a chain of universal joints twists by itself when it bends
+out of the x or y plane (2° per segment at 3 rad, 11-56 mm at the tip of sim3); with it every modal
+arc is exact: R = Rx·Ry·Rz of the arc's zero-twist rotation. Odd links list their joints as
+[slide, x, y, z], even links as [x, y, z, slide]: alternating the side of the slide cancels the offset a
+slide on one side of the bend gives. Joint stiffness is E·I/ds (bending), G·J/ds (torsion) and E·A_w/ds
 (slide) of the hollow tube; damping is ``DAMPING_TIME`` times the stiffness.
 
 Each chamber is a spatial tendon through sites at radius r on the discs 0..N of its own segment
@@ -19,6 +21,7 @@ Naming scheme (1-based segments i, links/discs k, chambers j; everything is read
 ==========================  ===============================================================
 ``seg{i}_link{k}``          body and its capsule geom (collides with obstacles and floor only)
 ``seg{i}_link{k}_bx/_by``   bending hinges about the link's x / y axis
+``seg{i}_link{k}_tw``       torsion hinge about the link axis
 ``seg{i}_link{k}_ax``       axial slide along the link axis
 ``seg{i}_disc{k}``          site at the disc centre (backbone point at arc length k·ds), k = 0..N
 ``seg{i}_disc{k}_ch{j}``    chamber site at radius r on disc k, k = 0..N
@@ -172,6 +175,7 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
         nxt = arm.segments[i].length / n_links if i < arm.n_segments else 0.0
         k_bend = E * seg.second_moment / ds
         k_axial = E * seg.wall_area / ds
+        k_twist = arm.material.shear_modulus * seg.polar_moment / ds
         _disc_sites(parent, i, 0, seg.actuator_radius, disc_z)
         for k in range(1, n_links + 1):
             pos = (0, 0, disc_z + ds / 2) if k == 1 else (0, 0, ds)
@@ -186,11 +190,11 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
             body.inertia = inertia
             slide = dict(name=f"seg{i}_link{k}_ax", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(0, 0, 1),
                          stiffness=[k_axial, 0, 0], damping=[DAMPING_TIME * k_axial, 0, 0])
-            hinges = [dict(name=f"seg{i}_link{k}_b{a}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=ax,
-                           stiffness=[k_bend, 0, 0], damping=[DAMPING_TIME * k_bend, 0, 0])
-                      for a, ax in (("x", (1, 0, 0)), ("y", (0, 1, 0)))]
-            order = [slide, *hinges] if k % 2 else [*hinges[::-1], slide]
-            for j in order:
+            hinges = [dict(name=f"seg{i}_link{k}_{a}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=ax,
+                           stiffness=[kk, 0, 0], damping=[DAMPING_TIME * kk, 0, 0])
+                      for a, ax, kk in (("bx", (1, 0, 0), k_bend), ("by", (0, 1, 0), k_bend),
+                                        ("tw", (0, 0, 1), k_twist))]
+            for j in ([slide, *hinges] if k % 2 else [*hinges, slide]):
                 body.add_joint(**j)
             end = ds / 2 + ahead
             body.add_geom(name=f"seg{i}_link{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
@@ -267,6 +271,10 @@ def _scene_objects(spec, scene, total: float) -> None:
                                     size=size, material="obstacle_mat", contype=_WORLD_BITS[0],
                                     conaffinity=_WORLD_BITS[1], solref=OBSTACLE_SOLREF)
         g.alt.euler = ob.euler
+    # Distance probe for mjsoft.sensing: a tiny invisible sphere that never collides; the sensor moves
+    # its world pose to each query point and calls mj_geomDistance against every obstacle.
+    spec.worldbody.add_geom(name="probe", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=(0, 0, -1.0),
+                            size=(1e-4, 0, 0), contype=0, conaffinity=0, group=5, rgba=(0, 0, 0, 0))
     if scene.goal is not None:
         pos, rgba = scene.goal, GOAL_RGBA
     else:

@@ -1,0 +1,428 @@
+"""dm_control ``Physics`` of the soft arm: named read-outs, three plants behind one action.
+
+The action is the paper's joint vector: chamber length changes l_ij, shape (3N,), with the two planar-base
+coordinates first when the arm has a planar base (``arm.n_action``). The plant decides what it means:
+
+* ``kinematic`` -- the paper's own simulation. Each step writes the rod's joint positions from the modal
+  (constant-curvature) kinematics of the command and runs only ``mj_kinematics`` (plus tendons and
+  collision detection on demand); no dynamics, ``data.time`` advances by the timestep.
+* ``length`` -- ideal length-controlled chambers: position servos on the chamber tendons.
+* ``pressure`` -- the pneumatic prototype: the command goes through a pressure map
+  (:mod:`mjsoft.pressure_map`, ``"calibrated"`` beam theory or the ``"paper"``'s linear map) and every
+  chamber tendon is pushed with p·A; the shape follows the elastic rod.
+
+The tendon of a chamber is a polyline through its disc sites, so a perfect arc of chamber length L0 + l
+measures (L0 + l)·sinc(φ/2N) (chords of the arc; φ the segment's bending angle, N links). Length targets
+and the :meth:`SoftArmPhysics.chamber_lengths` read-out use that exact relation, so the servo asks for the
+arc and not for a polyline that is too long.
+
+Sim health: every step checks MuJoCo's warning counters and the finiteness (and size) of qpos/qvel. On a
+divergence the state rolls back to the last good step, ``status`` becomes ``"diverged"`` and the physics
+freezes: no further commands, no further steps, never NaN onward.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.mujoco import wrapper
+
+from mjsoft import model as model_lib
+from mjsoft.pressure_map import get_map
+
+_SQRT3 = math.sqrt(3.0)
+QVEL_MAX = 1.0e4     # |qvel| beyond this (m/s or rad/s) is a divergence even without a MuJoCo warning
+DISTMAX = 1.0        # m, search radius of mj_geomDistance in min_clearance()
+
+
+def _sinc(x):
+    """sin(x)/x, exact at 0."""
+    return np.sinc(np.asarray(x) / np.pi)
+
+
+def segment_curvatures(arm, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-segment curvature coordinates (u, v) (rad) and arc length s (m) of q (3N,), each (N,)."""
+    ql = np.asarray(q, dtype=float).reshape(arm.n_segments, 3)
+    r = arm.r
+    u = (ql[:, 1] + ql[:, 2] - 2.0 * ql[:, 0]) / (3.0 * r)
+    v = (ql[:, 2] - ql[:, 1]) / (_SQRT3 * r)
+    return u, v, arm.L0 + ql.mean(axis=1)
+
+
+def tendon_targets(arm, q, n_links: int) -> np.ndarray:
+    """Polyline length of each chamber tendon when segment i is the modal arc of q, m, (3N,)."""
+    u, v, _ = segment_curvatures(arm, q)
+    phi = np.hypot(u, v)
+    return (np.repeat(arm.L0, 3) + np.asarray(q, dtype=float)) * np.repeat(_sinc(phi / (2 * n_links)), 3)
+
+
+def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
+    """Inverse of :func:`tendon_targets`: chamber length changes (3N,) from measured tendon lengths."""
+    ten = np.asarray(lengths, dtype=float)
+    u, v, _ = segment_curvatures(arm, ten - np.repeat(arm.L0, 3))
+    phi_p = np.hypot(u, v)           # = phi·sinc(phi/2N); a few fixed-point steps solve for phi
+    phi = phi_p.copy()
+    for _ in range(6):
+        phi = phi_p / _sinc(phi / (2 * n_links))
+    return ten / np.repeat(_sinc(phi / (2 * n_links)), 3) - np.repeat(arm.L0, 3)
+
+
+def joint_configuration(arm, q, n_links: int):
+    """PRB joint values that lay the rod's discs on the modal arcs of q.
+
+    Every joint of segment i turns by the arc's zero-twist rotation over ds, R = exp(hat((−v, u, 0)/N)),
+    written exactly as Rx(a)·Ry(b)·Rz(c); the slide makes the disc spacing the arc's chord
+    (s/N)·sinc(β/2), β = φ/N. Returns (a, b, c, e), each (n_segments,) (rad, rad, rad, m).
+    """
+    u, v, s = segment_curvatures(arm, q)
+    un, vn = u / n_links, v / n_links
+    beta = np.hypot(un, vn)
+    S = _sinc(beta)
+    C = 0.5 * _sinc(beta / 2) ** 2
+    # R = I + S W + C W², W = [[0, 0, un], [0, 0, vn], [-un, -vn, 0]]
+    r00, r01, r02 = 1.0 - C * un * un, -C * un * vn, S * un
+    r12, r22 = S * vn, 1.0 - C * beta * beta
+    b = np.arcsin(np.clip(r02, -1.0, 1.0))
+    a = np.arctan2(-r12, r22)
+    c = np.arctan2(-r01, r00)
+    e = s / n_links * _sinc(beta / 2) / np.cos(beta / 2) - arm.L0 / n_links
+    return a, b, c, e
+
+
+class SoftArmPhysics(dm_mujoco.Physics):
+    """The soft arm's Physics: construct with :meth:`build`; read it only through the named read-outs."""
+
+    plant = "length"
+
+    @classmethod
+    def build(cls, arm, scene=None, *, plant: str = "length", links_per_segment: int | None = None,
+              gravity: bool = True, pressure_map: str = "calibrated",
+              timestep: float | None = None) -> SoftArmPhysics:
+        """Compile the model of ``arm`` in ``scene`` once and wrap it (arguments as :func:`model.build_spec`)."""
+        n_links = model_lib.links_or_default(links_per_segment)
+        m = model_lib.build_model(arm, scene, links_per_segment=n_links, plant=plant, gravity=gravity,
+                                  timestep=timestep)
+        obj = cls.__new__(cls)
+        obj._configure(arm, plant, n_links, pressure_map)
+        dm_mujoco.Physics.__init__(obj, wrapper.MjData(wrapper.MjModel(m)))
+        return obj
+
+    # --- set-up --------------------------------------------------------------------------------
+    def _configure(self, arm, plant, n_links, pressure_map):
+        if plant not in model_lib.PLANTS:
+            raise ValueError(f"plant must be one of {model_lib.PLANTS}, got {plant!r}")
+        self.arm = arm
+        self.plant = plant
+        self.links_per_segment = n_links
+        self.pressure_map_name = pressure_map
+        self.pressure_map = get_map(arm, pressure_map)
+
+    def copy(self, share_model=False):
+        new = self.__class__.__new__(self.__class__)
+        new._configure(self.arm, self.plant, self.links_per_segment, self.pressure_map_name)
+        new._warnings_cause_exception = True
+        new._reload_from_data(self.data._make_copy(share_model=share_model))
+        new._command = self._command.copy()
+        new._status = self._status
+        return new
+
+    def _reload_from_data(self, data):
+        self._ready = False
+        super()._reload_from_data(data)
+        self._index()
+        self._status = "ok"
+        self._command = self._rest_command()
+        self._apply(self._command)
+        self._stale = True
+        self._ready = True
+
+    def _index(self):
+        m = self.model.ptr
+        arm, n = self.arm, self.links_per_segment
+        self._m, self._d = m, self.data.ptr
+        jq = lambda name: m.joint(name).qposadr[0]  # noqa: E731
+        seg = range(1, arm.n_segments + 1)
+        self._q_ax = np.array([[jq(f"seg{i}_link{k}_ax") for k in range(1, n + 1)] for i in seg])
+        self._q_bx = np.array([[jq(f"seg{i}_link{k}_bx") for k in range(1, n + 1)] for i in seg])
+        self._q_by = np.array([[jq(f"seg{i}_link{k}_by") for k in range(1, n + 1)] for i in seg])
+        self._q_tw = np.array([[jq(f"seg{i}_link{k}_tw") for k in range(1, n + 1)] for i in seg])
+        self._q_base = np.array([jq("base_x"), jq("base_y")]) if arm.planar else None
+        self._ten_ch = np.array([m.tendon(f"seg{i}_ch{j}").id for i in seg for j in (1, 2, 3)])
+        act = lambda name: m.actuator(name).id  # noqa: E731
+        self._act_ch = np.array([act(f"seg{i}_ch{j}") for i in seg for j in (1, 2, 3)])
+        self._act_base = np.array([act("base_x"), act("base_y")]) if arm.planar else None
+        if self.plant == "pressure":
+            self._act_spine = np.array([act(f"seg{i}_spine") for i in seg])
+            self._act_axial = np.array([act(f"seg{i}_axial") for i in seg])
+        self._disc = np.array([[m.site(f"seg{i}_disc{k}").id for k in range(n + 1)] for i in seg])
+        self._tip = m.site("tip").id
+        self._links = np.array([m.geom(f"seg{i}_link{k}").id for i in seg for k in range(1, n + 1)])
+        obstacles = []
+        while True:
+            try:
+                obstacles.append(m.geom(f"obstacle{len(obstacles)}").id)
+            except KeyError:
+                break
+        self._obstacles = np.array(obstacles, dtype=int)
+        self._link_set = set(self._links.tolist())
+        self._obstacle_set = set(obstacles)
+        self._jacp = np.zeros((3, m.nv))
+        self._qpos_prev = np.zeros(m.nq)
+        self._good_qpos = np.zeros(m.nq)
+        self._good_qvel = np.zeros(m.nv)
+        self._good_act = np.zeros(m.na)
+        self._fromto = np.zeros(6)
+        lo, hi = arm.q_min, arm.q_max
+        if arm.planar:
+            b = model_lib.BASE_RANGE
+            lo, hi = np.concatenate([[-b, -b], lo]), np.concatenate([[b, b], hi])
+        self._low, self._high = lo, hi
+
+    def _rest_command(self) -> np.ndarray:
+        return np.zeros(self.arm.n_action)
+
+    # --- commands --------------------------------------------------------------------------------
+    @property
+    def status(self) -> str:
+        """``"ok"`` or ``"diverged"`` (frozen)."""
+        return self._status
+
+    def control_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) of the action, each (n_action,): base ±BASE_RANGE (m), then q_min, q_max (m)."""
+        return self._low.copy(), self._high.copy()
+
+    def command(self) -> np.ndarray:
+        """The last applied (clipped) action, (n_action,)."""
+        return self._command.copy()
+
+    def set_command(self, action) -> None:
+        """Validate, clip and apply an action of shape (n_action,).
+
+        Raises:
+            ValueError: wrong shape, NaN or inf. A diverged physics ignores further commands.
+        """
+        a = np.asarray(action, dtype=float)
+        if a.shape != (self.arm.n_action,):
+            raise ValueError(f"action must have shape ({self.arm.n_action},), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("action contains NaN or inf")
+        if self._status != "ok":
+            return
+        self._command = np.clip(a, self._low, self._high)
+        self._apply(self._command)
+
+    def _split(self, a):
+        if self.arm.planar:
+            return a[:2], a[2:]
+        return None, a
+
+    def _apply(self, a) -> None:
+        base, q = self._split(a)
+        d = self._d
+        if self.plant == "kinematic":
+            self._write_shape(q, base)   # joint positions are set in step(); keep ctrl consistent
+            d.ctrl[self._act_ch] = tendon_targets(self.arm, q, self.links_per_segment)
+        elif self.plant == "length":
+            d.ctrl[self._act_ch] = tendon_targets(self.arm, q, self.links_per_segment)
+        else:
+            p = np.clip(self.pressure_map.pressure(q), 0.0, self.arm.pressure_max)
+            d.ctrl[self._act_ch] = p
+            total = p.reshape(self.arm.n_segments, 3).sum(axis=1)
+            d.ctrl[self._act_spine] = total
+            d.ctrl[self._act_axial] = total
+        if base is not None:
+            d.ctrl[self._act_base] = base
+
+    def _write_shape(self, q, base) -> None:
+        """Write the modal shape of q (and the base position) into qpos; kinematics are stale after."""
+        if self.plant == "kinematic" and getattr(self, "_ready", False):
+            return   # kinematic plant: step() writes the shape (velocity from the difference)
+        self._set_qpos(self._d.qpos, q, base)
+
+    def _set_qpos(self, qpos, q, base) -> None:
+        a, b, c, e = joint_configuration(self.arm, q, self.links_per_segment)
+        qpos[self._q_ax] = e[:, None]
+        qpos[self._q_bx] = a[:, None]
+        qpos[self._q_by] = b[:, None]
+        qpos[self._q_tw] = c[:, None]
+        if base is not None:
+            qpos[self._q_base] = base
+
+    def reset(self, keyframe_id=None):
+        super().reset(keyframe_id)
+        self._status = "ok"
+        self._command = self._rest_command()
+        self._apply(self._command)
+        self._stale = True
+
+    def reset_to(self, q) -> None:
+        """Put the rod on the modal shape of q ((3N,) or the full action (n_action,)), velocities zero,
+        and make q the command."""
+        q = np.asarray(q, dtype=float)
+        if self.arm.planar and q.shape == (self.arm.n_chambers,):
+            q = np.concatenate([self._command[:2], q])
+        if q.shape != (self.arm.n_action,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"reset_to needs a finite q of shape ({self.arm.n_chambers},) or "
+                             f"({self.arm.n_action},), got {q.shape}")
+        d = self._d
+        mujoco.mj_resetData(self._m, d)
+        self._status = "ok"
+        self._command = np.clip(q, self._low, self._high)
+        base, ql = self._split(self._command)
+        self._set_qpos(d.qpos, ql, base)
+        d.qvel[:] = 0.0
+        self._apply(self._command)
+        mujoco.mj_forward(self._m, d)
+        self._stale = False
+
+    # --- stepping --------------------------------------------------------------------------------
+    def step(self, nstep: int = 1) -> None:
+        """Advance ``nstep`` timesteps, checking the sim health after every one."""
+        if self._status != "ok":
+            return
+        m, d = self._m, self._d
+        if self.plant == "kinematic":
+            np.copyto(self._qpos_prev, d.qpos)
+            base, q = self._split(self._command)
+            self._set_qpos(d.qpos, q, base)
+            dt = nstep * m.opt.timestep
+            mujoco.mj_differentiatePos(m, d.qvel, dt, self._qpos_prev, d.qpos)
+            d.time += dt
+            mujoco.mj_kinematics(m, d)
+            self._stale = "tendons"
+            return
+        warn = d.warning
+        for _ in range(int(nstep)):
+            np.copyto(self._good_qpos, d.qpos)
+            np.copyto(self._good_qvel, d.qvel)
+            if m.na:
+                np.copyto(self._good_act, d.act)
+            t0 = d.time
+            n_warn = sum(w.number for w in warn)
+            mujoco.mj_step(m, d)
+            if (sum(w.number for w in warn) != n_warn or not np.isfinite(d.qpos).all()
+                    or not np.isfinite(d.qvel).all() or np.abs(d.qvel).max(initial=0.0) > QVEL_MAX):
+                self._diverge(t0)
+                return
+        self._stale = True
+
+    def _diverge(self, t0) -> None:
+        d = self._d
+        np.copyto(d.qpos, self._good_qpos)
+        np.copyto(d.qvel, self._good_qvel)
+        if self._m.na:
+            np.copyto(d.act, self._good_act)
+        d.time = t0
+        d.qacc[:] = 0.0
+        self._status = "diverged"
+        mujoco.mj_kinematics(self._m, d)
+        self._stale = "tendons"
+
+    def _sync(self, tendons: bool = False) -> None:
+        """Bring position-dependent quantities up to date with qpos (cheap: kinematics only)."""
+        m, d = self._m, self._d
+        if self._stale is True:
+            mujoco.mj_kinematics(m, d)
+            self._stale = "tendons"
+        if tendons and self._stale == "tendons":
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_tendon(m, d)
+            self._stale = False
+
+    # --- read-outs -------------------------------------------------------------------------------
+    def tip_position(self) -> np.ndarray:
+        """World position of the arm tip (last disc), m, (3,)."""
+        self._sync()
+        return self._d.site_xpos[self._tip].copy()
+
+    def tip_velocity(self) -> np.ndarray:
+        """World velocity of the arm tip, m/s, (3,)."""
+        self._sync(tendons=True)
+        mujoco.mj_jacSite(self._m, self._d, self._jacp, None, self._tip)
+        return self._jacp @ self._d.qvel
+
+    def chamber_lengths(self) -> np.ndarray:
+        """Measured chamber length changes l_ij of the rod, m, (3N,) (polyline lengths, arc-corrected)."""
+        self._sync(tendons=True)
+        return lengths_from_tendons(self.arm, self._d.ten_length[self._ten_ch], self.links_per_segment)
+
+    def base_position(self) -> np.ndarray:
+        """Planar-base position (x0, y0), m, (2,); zeros for a fixed base."""
+        if self._q_base is None:
+            return np.zeros(2)
+        return self._d.qpos[self._q_base].copy()
+
+    def body_points(self, points) -> np.ndarray:
+        """World positions of backbone points [(section, xi), ...] (1-based sections), m, (K, 3).
+
+        Between two discs the backbone is the cubic Hermite curve of the disc centres and tangents.
+        """
+        self._sync()
+        d, n = self._d, self.links_per_segment
+        out = np.empty((len(points), 3))
+        for row, (section, xi) in enumerate(points):
+            if not 1 <= int(section) <= self.arm.n_segments or not 0.0 <= float(xi) <= 1.0:
+                raise ValueError(f"point ({section}, {xi}) is not (section in 1..{self.arm.n_segments}, "
+                                 "xi in [0, 1])")
+            x = float(xi) * n
+            k = min(int(x), n - 1)
+            t = x - k
+            s0, s1 = self._disc[int(section) - 1, k], self._disc[int(section) - 1, k + 1]
+            p0, p1 = d.site_xpos[s0], d.site_xpos[s1]
+            if t == 0.0:
+                out[row] = p0
+                continue
+            if t == 1.0:
+                out[row] = p1
+                continue
+            t0 = d.site_xmat[s0].reshape(3, 3)[:, 2]
+            t1 = d.site_xmat[s1].reshape(3, 3)[:, 2]
+            c = np.linalg.norm(p1 - p0)
+            h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
+            h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+            out[row] = h00 * p0 + h10 * c * t0 + h01 * p1 + h11 * c * t1
+        return out
+
+    def backbone_point(self, section: int, xi: float) -> np.ndarray:
+        """World position of the backbone point (section, xi), m, (3,)."""
+        return self.body_points([(section, xi)])[0]
+
+    def disc_positions(self) -> np.ndarray:
+        """World positions of every segment's discs 0..N, m, (n_segments, N+1, 3)."""
+        self._sync()
+        return self._d.site_xpos[self._disc].copy()
+
+    def link_geom_ids(self) -> np.ndarray:
+        """Geom ids of the arm links, base to tip."""
+        return self._links.copy()
+
+    def obstacle_geom_ids(self) -> np.ndarray:
+        """Geom ids of the obstacles, in scene order."""
+        return self._obstacles.copy()
+
+    def arm_obstacle_contacts(self) -> int:
+        """Number of arm–obstacle contacts in the current configuration."""
+        if not len(self._obstacles):
+            return 0
+        self._sync()
+        mujoco.mj_collision(self._m, self._d)
+        d = self._d
+        g1, g2 = d.contact.geom1, d.contact.geom2
+        links, obst = self._link_set, self._obstacle_set
+        return int(sum((a in links and b in obst) or (b in links and a in obst)
+                       for a, b in zip(g1.tolist(), g2.tolist())))
+
+    def min_clearance(self) -> float:
+        """Smallest signed distance between any arm link and any obstacle, m (inf without obstacles)."""
+        if not len(self._obstacles):
+            return math.inf
+        self._sync()
+        m, d = self._m, self._d
+        best = math.inf
+        for g in self._links:
+            for o in self._obstacles:
+                best = min(best, mujoco.mj_geomDistance(m, d, int(g), int(o), DISTMAX, self._fromto))
+        return best
