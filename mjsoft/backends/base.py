@@ -75,15 +75,19 @@ def report_entry(report: Report, **extra) -> dict:
     return entry
 
 
-def log_arrays(log: list[dict]) -> dict[str, np.ndarray]:
-    """Stack the command frames of a log: q_command, p_guarded ... (T, 3N); t, seq, missed (T,)."""
+def log_arrays(log: list[dict], n: int | None = None) -> dict[str, np.ndarray]:
+    """Stack the command frames of a log: q_command, p_guarded ... (T, 3N); t, seq, missed (T,).
+
+    ``n`` (3N) fixes the width when the log has no command frame yet.
+    """
     sets = [e for e in log if e.get("kind") == "set"]
+    width = len(sets[0]["q_command"]) if sets else int(n or 0)
     out: dict[str, np.ndarray] = {}
     for name in _FRAME_ARRAYS:
         rows = [[np.nan if v is None else v for v in e[name]] for e in sets]
-        out[name] = np.array(rows, dtype=float).reshape(len(sets), -1)
+        out[name] = np.array(rows, dtype=float).reshape(len(sets), width)
     for name in _FLAG_ARRAYS:
-        out[name] = np.array([e[name] for e in sets], dtype=bool).reshape(len(sets), -1)
+        out[name] = np.array([e[name] for e in sets], dtype=bool).reshape(len(sets), width)
     out["t"] = np.array([e["t"] for e in sets], dtype=float)
     out["seq"] = np.array([e["seq"] for e in sets], dtype=np.int64)
     out["missed"] = np.array([e["missed"] for e in sets], dtype=bool)

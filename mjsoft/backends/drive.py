@@ -159,11 +159,11 @@ def summarize(arrays: dict, *, p_max: float, max_step: float) -> dict:
     }
 
 
-def write_record(out: pathlib.Path, log: list[dict], metrics: dict) -> pathlib.Path:
+def write_record(out: pathlib.Path, log: list[dict], metrics: dict, n: int) -> pathlib.Path:
     """log.npz + frames.json + metrics.json into ``out`` (each file written then renamed)."""
     from mjsoft.backends.base import log_arrays
     out.mkdir(parents=True, exist_ok=True)
-    arrays = log_arrays(log)
+    arrays = log_arrays(log, n)
     tmp = out / ".log.npz.tmp.npz"
     np.savez(tmp, **arrays)
     os.replace(tmp, out / "log.npz")
@@ -260,9 +260,9 @@ def drive(args) -> int:
         if board is not None:
             board.stop()
         metrics["ended"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
-        metrics.update(summarize(log_arrays(backend.log()), p_max=backend.pipeline.p_max,
+        metrics.update(summarize(log_arrays(backend.log(), arm.n_chambers), p_max=backend.pipeline.p_max,
                                  max_step=backend.pipeline.max_step))
-        write_record(out, backend.log(), metrics)
+        write_record(out, backend.log(), metrics, arm.n_chambers)
         print(f"record: {out}", file=sys.stderr)
     if error is not None:
         if isinstance(error, InvalidCommand):

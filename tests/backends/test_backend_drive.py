@@ -1,0 +1,102 @@
+"""``mjsoft drive`` end to end on the in-process fake board, and ``load_commands``."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mjsoft import cli
+from mjsoft.backends import protocol as P
+from mjsoft.backends.drive import load_commands
+
+
+def _wild_commands(arm, T=40):
+    t = np.linspace(0, 1, T)[:, None]
+    q = np.tile(arm.q_max * 2.0 * t, 1)              # ramps past l_max: clipped, then saturated
+    q[:, 3] = -1.0                                   # far below l_min
+    return q
+
+
+def _drive(tmp_path, *extra):
+    out = tmp_path / "rec"
+    rc = cli.main(["drive", "--dry-run", "--out", str(out), "--dt", "0.005", "--quiet", *extra])
+    return rc, out
+
+
+def _check_record(out, arm):
+    with np.load(out / "log.npz") as log:
+        pg, pm, q = log["p_guarded"], log["p_measured"], log["q_command"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    frames = json.loads((out / "frames.json").read_text())
+    assert pg.shape == q.shape and pg.shape[1] == arm.n_chambers
+    assert np.all(pg >= 0) and np.all(pg <= arm.pressure_max)
+    steps = np.abs(np.diff(np.vstack([np.zeros((1, pg.shape[1])), pg]), axis=0))
+    assert np.all(steps <= metrics["max_step"])
+    assert metrics["p_guarded_max"] <= metrics["p_max"] == arm.pressure_max
+    sent = [P.parse(f["sent"]) for f in frames if f.get("kind") == "set"]
+    assert all(max(int(a) for a in s.args) <= arm.pressure_max for s in sent)
+    return metrics, frames, pm
+
+
+def test_drive_dry_run_replay_of_an_npy(tmp_path, arm):
+    src = tmp_path / "q.npy"
+    np.save(src, _wild_commands(arm))
+    rc, out = _drive(tmp_path, "--replay", str(src))
+    assert rc == 0
+    metrics, frames, pm = _check_record(out, arm)
+    assert metrics["status"] == "done" and metrics["n_frames"] == 40
+    assert metrics["frames_length_clipped"] > 0 and metrics["frames_slew"] > 0
+    assert np.nanmax(pm) > 0
+    assert frames[-1]["kind"] == "vent" and frames[-1]["reply"].startswith("ACK")
+
+
+def test_drive_replays_its_own_record_and_a_csv(tmp_path, arm, capsys):
+    src = tmp_path / "q.csv"
+    np.savetxt(src, _wild_commands(arm, 20), delimiter=",", header="l11,l12,l13,l21,l22,l23")
+    rc, first = _drive(tmp_path, "--replay", str(src))
+    assert rc == 0
+    rc = cli.main(["drive", "--dry-run", "--replay", str(first), "--out", str(tmp_path / "again"), "--quiet"])
+    assert rc == 0
+    metrics, _, _ = _check_record(tmp_path / "again", arm)
+    assert metrics["n_frames"] == 20 and metrics["dt"] == 0.005       # dt taken from the record
+
+
+def test_drive_fault_is_one_line_and_the_record_says_so(tmp_path, arm, capsys):
+    src = tmp_path / "q.npy"
+    np.save(src, np.tile(arm.l_mid, (30, 1)))
+    rc, out = _drive(tmp_path, "--replay", str(src), "--fault", "reboot=10")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "rebooted mid-run" in err[-1] and "Traceback" not in "".join(err)
+    metrics, _, _ = _check_record(out, arm)
+    assert metrics["status"] == "fault" and metrics["n_frames"] == 10
+
+
+def test_drive_refuses_a_real_port_without_confirmation(tmp_path, board, arm, capsys, monkeypatch):
+    monkeypatch.setattr("sys.stdin.isatty", lambda: False, raising=False)
+    src = tmp_path / "q.npy"
+    np.save(src, np.tile(arm.l_mid, (5, 1)))
+    rc = cli.main(["drive", "--port", board.port, "--replay", str(src), "--out", str(tmp_path / "r")])
+    assert rc == 2 and "without confirmation" in capsys.readouterr().err
+    assert not board.received(P.ARM) and not board.received(P.SET)
+    rc = cli.main(["drive", "--port", board.port, "--replay", str(src), "--out", str(tmp_path / "r2"),
+                   "--yes", "--dt", "0.005", "--quiet"])
+    assert rc == 0 and len(board.received(P.SET)) == 5 and board.state == "VENTED"
+
+
+@pytest.mark.parametrize("content, words", [
+    (np.zeros((5, 4)), r"shape \(T, 6\)"),
+    (np.full((5, 6), np.nan), "row 0 has non-finite"),
+])
+def test_bad_replay_files_are_user_errors(tmp_path, arm, content, words):
+    src = tmp_path / "bad.npy"
+    np.save(src, content)
+    from mjsoft.errors import MjsoftError
+    with pytest.raises(MjsoftError, match=words):
+        load_commands(src, arm.n_chambers)
+
+
+def test_missing_replay_and_bad_arguments(tmp_path, capsys):
+    assert cli.main(["drive", "--dry-run", "--replay", str(tmp_path / "nope")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert cli.main(["drive", "--replay", str(tmp_path / "nope")]) == 2
+    assert "--port" in capsys.readouterr().err
