@@ -1,0 +1,181 @@
+"""The mjsoft dm_control task suite: reactive navigation of a soft arm among obstacles.
+
+Three objects, as in dm_control's suite: :class:`mjsoft.physics.SoftArmPhysics` (named read-outs
+and the plant), :class:`Navigate` (episode set-up, observation, reward, termination) and factory
+functions registered once in :data:`SUITE`, one per shipped task file. The policy is not part of
+the task: it maps a ``TimeStep`` to an action (see :mod:`mjsoft.navigation`).
+
+    env = mjsoft.suite.load("sim3", "plane", task_kwargs={"random": 0, "plant": "length"})
+
+Observation (all float64, world frame, SI):
+    tip_position (3,), tip_velocity (3,), chamber_lengths (3N,), base_position (2,), goal (3,),
+    body_points (M, 3) the active points, sensed_points (1+M, 3) the closest obstacle point to the
+    tip (row 0) and to each active point, sensed_valid (1+M,) 1 where that point is within range.
+Action: commanded chamber length changes (3N,), m, with the two base coordinates first for a
+planar base; bounds from the arm (``Arm.q_min``/``q_max``).
+"""
+
+from __future__ import annotations
+
+import collections
+import functools
+import pathlib
+
+import numpy as np
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_control.utils import rewards
+from dm_env import specs
+
+from mjsoft import kinematics, tasks
+from mjsoft.navigation.params import MFIParams
+from mjsoft.physics import SoftArmPhysics
+from mjsoft.sensing import ClosestPointSensor
+
+# Obstacle inflation for sensing: the backbone points sit an arm radius inside the surface, and a
+# plate edge can pass between two active points (../shared/design/mfi_notes.md, item 15).
+SENSING_EXTRA_MARGIN = 0.008   # m, on top of the arm's outer radius
+
+
+class Navigate(base.Task):
+    """Bring the arm tip to the goal without touching obstacles; obstacles are sensed, never given."""
+
+    def __init__(self, task: tasks.Task, random=None):
+        super().__init__(random=random)
+        self.spec_task = task
+        arm = task.arm
+        params = MFIParams.from_dict(task.controller_overrides("mfi"))
+        self.points = kinematics.active_points(arm, params.active_points_per_segment)
+        self.cutoff = params.r_l2
+        self.margin = max(s.outer_radius for s in arm.segments) + SENSING_EXTRA_MARGIN
+        self._sensor = None
+        self.sampled = task
+        self._reached_since = None
+        self.reached_time = None
+
+    # --- episode -------------------------------------------------------------------------------
+    def initialize_episode(self, physics: SoftArmPhysics):
+        """Draw this episode's scene from ``self.random`` and start from the task's configuration."""
+        task = self.spec_task
+        seed = int(self.random.randint(0, 2**31 - 1))
+        self.sampled = task.sample(seed) if (any(task.randomize_goal) or any(task.randomize_obstacle_position)) \
+            else task
+        _move_scene(physics, self.sampled)
+        start = np.asarray(self.sampled.start_q)
+        if task.arm.planar:
+            start = np.concatenate([self.sampled.start_base, start])
+        physics.reset_to(start)
+        self._sensor = ClosestPointSensor(physics.model.ptr, physics.obstacle_geom_ids(), self.cutoff,
+                                          self.margin)
+        self._reached_since = None
+        self.reached_time = None
+        super().initialize_episode(physics)
+
+    def before_step(self, action, physics: SoftArmPhysics):
+        physics.set_command(action)
+
+    def after_step(self, physics: SoftArmPhysics):
+        d = self.goal_distance(physics)
+        t = physics.data.time
+        if d < self.sampled.tolerance:
+            if self._reached_since is None:
+                self._reached_since = t
+            if self.reached_time is None and t - self._reached_since >= self.sampled.settle_time:
+                self.reached_time = float(self._reached_since)
+        else:
+            self._reached_since = None
+
+    # --- specs ---------------------------------------------------------------------------------
+    def action_spec(self, physics: SoftArmPhysics):
+        lo, hi = physics.control_limits()
+        return specs.BoundedArray(shape=lo.shape, dtype=np.float64, minimum=lo, maximum=hi, name="chamber_lengths")
+
+    # --- observation, reward, termination --------------------------------------------------------
+    def sense(self, physics: SoftArmPhysics):
+        """(query points (1+M, 3), closest obstacle points (1+M, 3), valid (1+M,), distances (1+M,))."""
+        query = np.vstack([physics.tip_position()[None], physics.body_points(self.points)])
+        closest, valid, dist = self._sensor.sense(physics.data.ptr, query)
+        return query, closest, valid, dist
+
+    def get_observation(self, physics: SoftArmPhysics):
+        query, closest, valid, _ = self.sense(physics)
+        obs = collections.OrderedDict()
+        obs["tip_position"] = query[0].copy()
+        obs["tip_velocity"] = physics.tip_velocity()
+        obs["chamber_lengths"] = physics.chamber_lengths()
+        obs["base_position"] = physics.base_position()
+        obs["goal"] = np.asarray(self.sampled.goal, dtype=float)
+        obs["body_points"] = query[1:].copy()
+        obs["sensed_points"] = closest
+        obs["sensed_valid"] = valid
+        return obs
+
+    def goal_distance(self, physics: SoftArmPhysics) -> float:
+        return float(np.linalg.norm(physics.tip_position() - np.asarray(self.sampled.goal)))
+
+    def get_reward(self, physics: SoftArmPhysics):
+        return rewards.tolerance(self.goal_distance(physics), bounds=(0.0, self.sampled.tolerance),
+                                 margin=0.1, sigmoid="linear")
+
+    def get_termination(self, physics: SoftArmPhysics):
+        if physics.status != "ok":
+            return 0.0          # diverged: end now, no further commands
+        if self.reached_time is not None:
+            return 0.0          # goal reached (and held for settle_time)
+        return None
+
+
+def _move_scene(physics: SoftArmPhysics, task: tasks.Task) -> None:
+    """Put this episode's goal and obstacles in place (static world geoms: their model poses)."""
+    physics.named.model.site_pos["goal"] = task.goal
+    for k, ob in enumerate(task.obstacles):
+        physics.named.model.geom_pos[f"obstacle{k}"] = ob.position
+
+
+def make_environment(task: tasks.Task, random=None, plant: str | None = None, time_limit: float | None = None,
+                     links_per_segment: int | None = None, gravity: bool = True,
+                     environment_kwargs: dict | None = None) -> control.Environment:
+    """A dm_control Environment for a :class:`mjsoft.tasks.Task`."""
+    task = task.with_plant(plant)
+    physics = SoftArmPhysics.build(task.arm, task.scene, plant=task.plant, links_per_segment=links_per_segment,
+                                   gravity=gravity)
+    if task.plant == "kinematic":
+        physics.model.opt.timestep = task.control_dt   # one geometric update per control step
+    n_sub = max(1, int(round(task.control_dt / physics.timestep())))
+    kwargs = dict(environment_kwargs or {})
+    kwargs.setdefault("time_limit", task.duration if time_limit is None else time_limit)
+    kwargs.setdefault("n_sub_steps", n_sub)
+    return control.Environment(physics, Navigate(task, random=random), **kwargs)
+
+
+def _factory(task_name: str, time_limit: float | None = None, random=None, plant: str | None = None,
+             environment_kwargs: dict | None = None, **kwargs):
+    return make_environment(tasks.load_task(task_name), random=random, plant=plant, time_limit=time_limit,
+                            environment_kwargs=environment_kwargs, **kwargs)
+
+
+def _build_suite() -> dict:
+    """domain (arm name) -> {task name: factory}, one entry per shipped task file."""
+    suite: dict = {}
+    for name in tasks.available_tasks():
+        t = tasks.load_task(name)
+        suite.setdefault(t.arm.name, {})[name] = functools.partial(_factory, name)
+    return suite
+
+
+SUITE = _build_suite()
+ALL_TASKS = tuple(sorted((domain, task) for domain, ts in SUITE.items() for task in ts))
+
+
+def load(domain_name: str, task_name: str, task_kwargs: dict | None = None,
+         environment_kwargs: dict | None = None) -> control.Environment:
+    """Load a task of the suite, dm_control style. ``task_kwargs`` may hold ``random``, ``plant``,
+    ``time_limit``, ``links_per_segment``, ``gravity``. ``domain_name="file"`` loads ``task_name``
+    as a path to a task TOML file."""
+    task_kwargs = dict(task_kwargs or {})
+    if domain_name == "file" or pathlib.Path(task_name).suffix == ".toml":
+        return make_environment(tasks.load_task(task_name), environment_kwargs=environment_kwargs, **task_kwargs)
+    if domain_name not in SUITE or task_name not in SUITE[domain_name]:
+        from mjsoft.errors import MjsoftError
+        raise MjsoftError(f"no task ({domain_name!r}, {task_name!r}); known: {ALL_TASKS}")
+    return SUITE[domain_name][task_name](environment_kwargs=environment_kwargs, **task_kwargs)

@@ -1,0 +1,208 @@
+"""Task definitions: tasks/*.toml (schema in tasks/README.md) → a validated, frozen :class:`Task`.
+
+A task names an arm, a base, a plant, a start configuration, a goal, obstacles, optional per-seed
+randomisation and optional controller overrides. Any mistake in a file is one MjsoftError naming
+the file, the key and the reason, raised before anything runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+
+import numpy as np
+
+from mjsoft import resources
+from mjsoft.arm import BASES, Arm, load_arm
+from mjsoft.config import Table, read_toml
+from mjsoft.errors import MjsoftError
+from mjsoft.scene import SHAPES, SIZE_LEN, Obstacle, Scene
+
+PLANTS = ("kinematic", "length", "pressure")
+CONTROLLERS = ("mfi", "apf")
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """One navigation task. Positions in the world frame, arm base at the origin pointing +z."""
+
+    name: str
+    arm: Arm                      # with the task's base applied
+    arm_ref: str                  # the arm as named in the file (shipped name or path)
+    plant: str
+    duration: float               # s
+    control_dt: float             # s, controller period
+    start_q: tuple[float, ...]    # (3N,) chamber length changes at t = 0
+    start_base: tuple[float, float]
+    goal: tuple[float, float, float]
+    tolerance: float              # m, goal reached when |p_tip - p_goal| < tolerance
+    obstacles: tuple[Obstacle, ...]
+    randomize_goal: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    randomize_obstacle_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    controller: dict = dataclasses.field(default_factory=dict, compare=False)  # {"mfi": {...}, "apf": {...}}
+    settle_time: float = 0.0      # s the tip must stay inside the tolerance to count as reached
+    source: str | None = dataclasses.field(default=None, compare=False)
+
+    @property
+    def scene(self) -> Scene:
+        """The nominal scene (no randomisation)."""
+        return Scene(obstacles=self.obstacles, goal=self.goal, goal_tolerance=self.tolerance)
+
+    def sample(self, random) -> Task:
+        """This task with the ``[randomize]`` half-ranges drawn once from ``random`` (seed or Generator)."""
+        rng = random if isinstance(random, np.random.Generator) else np.random.default_rng(random)
+        goal = np.asarray(self.goal) + rng.uniform(-1, 1, 3) * np.asarray(self.randomize_goal)
+        obstacles = tuple(dataclasses.replace(o, position=tuple(
+            float(x) for x in np.asarray(o.position)
+            + rng.uniform(-1, 1, 3) * np.asarray(self.randomize_obstacle_position)))
+            for o in self.obstacles)
+        return dataclasses.replace(self, goal=tuple(float(x) for x in goal), obstacles=obstacles,
+                                   randomize_goal=(0.0, 0.0, 0.0), randomize_obstacle_position=(0.0, 0.0, 0.0))
+
+    def with_plant(self, plant: str | None) -> Task:
+        if plant is None:
+            return self
+        if plant not in PLANTS:
+            raise MjsoftError(f"plant must be one of {', '.join(PLANTS)}; got {plant!r}", key="plant")
+        return dataclasses.replace(self, plant=plant)
+
+    def controller_overrides(self, controller: str) -> dict:
+        return dict(self.controller.get(controller, {}))
+
+    def to_toml(self) -> str:
+        """The task as a TOML file (loads back to an equal task)."""
+        lines = [f"name = {_toml(self.name)}", f"arm = {_toml(self.arm_ref)}", f"base = {_toml(self.arm.base)}",
+                 f"plant = {_toml(self.plant)}", f"duration = {_toml(self.duration)}",
+                 f"control_dt = {_toml(self.control_dt)}", f"settle_time = {_toml(self.settle_time)}",
+                 f"start_q = {_toml(self.start_q)}"]
+        if self.arm.planar:
+            lines.append(f"start_base = {_toml(self.start_base)}")
+        lines += ["", "[goal]", f"position = {_toml(self.goal)}", f"tolerance = {_toml(self.tolerance)}"]
+        for o in self.obstacles:
+            lines += ["", "[[obstacle]]", f"shape = {_toml(o.shape)}", f"position = {_toml(o.position)}",
+                      f"size = {_toml(o.size)}", f"euler = {_toml(o.euler)}"]
+        if any(self.randomize_goal) or any(self.randomize_obstacle_position):
+            lines += ["", "[randomize]", f"goal = {_toml(self.randomize_goal)}",
+                      f"obstacle_position = {_toml(self.randomize_obstacle_position)}"]
+        if self.controller:
+            flat = {k: v for k, v in self.controller.get("mfi", {}).items()}
+            lines += ["", "[controller]"] + [f"{k} = {_toml(v)}" for k, v in flat.items()]
+            if self.controller.get("apf"):
+                lines += ["", "[controller.apf]"] + [f"{k} = {_toml(v)}" for k, v in self.controller["apf"].items()]
+        return "\n".join(lines) + "\n"
+
+
+def _toml(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} to TOML")
+
+
+def _controller_overrides(t: Table) -> dict:
+    """[controller] (MFI overrides) and [controller.apf]; checked against the policies' parameters."""
+    mfi = {k: v for k, v in t.data.items() if k != "apf"}
+    apf = t.data.get("apf", {})
+    t.used.update(t.data)
+    if not isinstance(apf, dict):
+        raise t.error("apf", "must be a table")
+    from mjsoft.navigation.params import APFParams, MFIParams  # numpy-only, cheap
+
+    for params, values, prefix in ((MFIParams, mfi, t.prefix), (APFParams, apf, f"{t.prefix}.apf")):
+        try:
+            params.from_dict(values)
+        except MjsoftError as err:
+            raise MjsoftError(err.reason, file=t.file, key=f"{prefix}.{err.key}" if err.key else prefix) from None
+    return {"mfi": mfi, "apf": apf} if (mfi or apf) else {}
+
+
+def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path | None = None) -> Task:
+    """Validate the parsed TOML of a task file (schema: tasks/README.md)."""
+    top = Table(data, source)
+    name = top.string("name")
+    arm_ref = top.string("arm")
+    arm_path = resources.resolve(arm_ref, resources.models_dir())
+    if arm_path is None and base_dir is not None:  # a path relative to the task file
+        arm_path = resources.resolve(base_dir / arm_ref, resources.models_dir())
+    if arm_path is None:
+        raise top.error("arm", f"no such arm '{arm_ref}' (shipped: "
+                        f"{', '.join(resources.available(resources.models_dir()))}; or a path to a .toml)")
+    arm = load_arm(arm_path)
+    base = top.string("base", arm.base, choices=BASES)
+    arm = arm.with_base(base)
+    plant = top.string("plant", "kinematic", choices=PLANTS)
+    duration = top.number("duration", positive=True)
+    control_dt = top.number("control_dt", 0.01, positive=True)
+    if control_dt > duration:
+        raise top.error("control_dt", f"must not exceed duration ({duration})")
+    settle_time = top.number("settle_time", 0.0, nonnegative=True)
+    start_q = top.vector("start_q", None, length=arm.n_chambers)
+    if start_q is None:
+        start_q = tuple(float(x) for x in arm.q_min)
+    else:
+        lo, hi = arm.q_min, arm.q_max
+        bad = [i for i, x in enumerate(start_q) if not lo[i] - 1e-12 <= x <= hi[i] + 1e-12]
+        if bad:
+            i = bad[0]
+            raise top.error("start_q", f"entry {i} = {start_q[i]} is outside [{lo[i]}, {hi[i]}] of arm {arm.name}")
+    start_base = top.vector("start_base", (0.0, 0.0), length=2)
+    if start_base != (0.0, 0.0) and not arm.planar:
+        raise top.error("start_base", "only a planar base can start away from the origin")
+    goal_t = top.table("goal", required=True)
+    goal = goal_t.vector("position", length=3)
+    tolerance = goal_t.number("tolerance", 0.005, positive=True)
+    goal_t.done()
+    obstacles = []
+    for t in top.tables("obstacle"):
+        shape = t.string("shape", choices=SHAPES)
+        position = t.vector("position", length=3)
+        size = t.vector("size", length=SIZE_LEN[shape])
+        if any(not s > 0 for s in size):
+            raise t.error("size", f"half-sizes must be positive, got {list(size)}")
+        euler = t.vector("euler", (0.0, 0.0, 0.0), length=3)
+        t.done()
+        obstacles.append(Obstacle(shape=shape, position=position, size=size, euler=euler))
+    rand_t = top.table("randomize")
+    rand_goal = rand_t.vector("goal", (0.0, 0.0, 0.0), length=3, nonnegative=True)
+    rand_obs = rand_t.vector("obstacle_position", (0.0, 0.0, 0.0), length=3, nonnegative=True)
+    rand_t.done()
+    controller = _controller_overrides(top.table("controller"))
+    top.done()
+    reach = arm.total_length + float(np.max(arm.q_max))
+    if math.dist(goal, (start_base[0], start_base[1], 0.0)) > reach * 1.5 and not arm.planar:
+        raise goal_t.error("position", f"is {math.dist(goal, (0, 0, 0)):.3f} m from the base, beyond the "
+                           f"reach of arm {arm.name} ({reach:.3f} m)")
+    return Task(name=name, arm=arm, arm_ref=str(arm_ref if arm_path.parent == resources.models_dir()
+                                                    else arm_path.resolve()),
+                plant=plant, duration=duration, control_dt=control_dt, start_q=tuple(start_q),
+                start_base=tuple(start_base), goal=tuple(goal), tolerance=tolerance, obstacles=tuple(obstacles),
+                randomize_goal=rand_goal, randomize_obstacle_position=rand_obs, controller=controller,
+                settle_time=settle_time, source=source)
+
+
+def load_task(name_or_path: str | pathlib.Path) -> Task:
+    """A shipped task by name (``plane``, ...) or any task TOML by path.
+
+    Raises:
+        MjsoftError: unknown name, unreadable file, or any invalid key (file, key and reason).
+    """
+    if isinstance(name_or_path, Task):
+        return name_or_path
+    path = resources.resolve(name_or_path, resources.tasks_dir())
+    if path is None:
+        raise MjsoftError(f"no such task (shipped: {', '.join(available_tasks())}; or a path to a .toml file)",
+                          file=str(name_or_path))
+    return task_from_dict(read_toml(path), source=str(path), base_dir=path.parent)
+
+
+def available_tasks() -> list[str]:
+    """Names of the tasks in tasks/."""
+    return resources.available(resources.tasks_dir())
