@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+_R_MIN = 1e-6        # m, distances are floored here (contact: the direction is lost, gains stay finite)
 _EPS = 1e-12          # below this a norm counts as zero
 _ANTI_EPS = 1e-8      # 1 + cos(phi) below this counts as antiparallel in Eq. (14)
 _PI_EPS = 1e-3        # pi - beta below this: axis of the log from the symmetric part
@@ -105,8 +106,8 @@ def project_xy(l_o: np.ndarray, only_if_up: bool) -> np.ndarray:
 
 
 def boundary_gain(r: float, v: float, r_l: float) -> float:
-    """Eq. (9): f = v / r inside r < r_l, else 0 (1/s)."""
-    return v / r if r < r_l else 0.0
+    """Eq. (9): f = v / r inside r < r_l, else 0 (1/s). r is floored at 1 um (contact)."""
+    return v / max(r, _R_MIN) if r < r_l else 0.0
 
 
 def boundary_field(l_a: np.ndarray, l_o: np.ndarray, c: float, f: float) -> np.ndarray:
@@ -115,8 +116,11 @@ def boundary_field(l_a: np.ndarray, l_o: np.ndarray, c: float, f: float) -> np.n
 
 
 def avoidance_gain(r: float, c_perp: float, r_b: float) -> float:
-    """Eq. (11): f = c_perp (1/r - 1/r_b) / r^2 inside r < r_b, else 0 (m/s^2)."""
-    return c_perp * (1.0 / r - 1.0 / r_b) / (r * r) if r < r_b else 0.0
+    """Eq. (11): f = c_perp (1/r - 1/r_b) / r^2 inside r < r_b, else 0 (m/s^2). r floored at 1 um."""
+    if r >= r_b:
+        return 0.0
+    r = max(r, _R_MIN)
+    return c_perp * (1.0 / r - 1.0 / r_b) / (r * r)
 
 
 def avoidance_field(l_a: np.ndarray, n: np.ndarray, l_o: np.ndarray, f: float) -> np.ndarray:
@@ -180,7 +184,7 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     A = (0.5 * (R + R.T) - cb * _EYE) / (1.0 - cb)
     j = int(np.argmax(np.diag(A)))
     a = A[:, j] / math.sqrt(max(A[j, j], _EPS))
-    if float(a @ s) < 0.0:
+    if float(a @ s) < -1e-12:                # at beta = pi exactly, s is rounding noise: keep a_j > 0
         a = -a
     return beta * unit(a)[0]
 
@@ -229,7 +233,8 @@ def mfi_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray
             l_o = artificial_current(l_a, n, prm.head_on_sin, r_g)           # (7) + head-on rule
             # Boundary following (8)-(9) with the tip's xy projection when l_o points up (Sec. IV);
             # the avoidance (10) keeps the unprojected current so it always points away.
-            F = boundary_field(l_a, project_xy(l_o, True), prm.c, boundary_gain(r, speed, prm.r_l))
+            l_ob = l_o if prm.tip_current_xy == "never" else project_xy(l_o, prm.tip_current_xy == "up")
+            F = boundary_field(l_a, l_ob, prm.c, boundary_gain(r, speed, prm.r_l))
             F_a = avoidance_field(l_a, n, l_o, avoidance_gain(r, prm.c_perp, prm.r_b))
     F_o = (F + F_a) if F is not None else np.zeros(3)                        # (12)
     if dist_g >= prm.r_gl:
@@ -286,7 +291,10 @@ def mfi_body_field(p_a: np.ndarray, v_b: np.ndarray, r_o: np.ndarray, p: np.ndar
 # --- APF baseline (Ataka et al., ICRA 2016) --------------------------------------------------------
 def apf_repulsion_gain(rho: float, eta: float, rho0: float) -> float:
     """Khatib: |grad| of U = eta/2 (1/rho - 1/rho0)^2, eta (1/rho - 1/rho0) / rho^2 inside rho0 (m/s^2)."""
-    return eta * (1.0 / rho - 1.0 / rho0) / (rho * rho) if rho < rho0 else 0.0
+    if rho >= rho0:
+        return 0.0
+    rho = max(rho, _R_MIN)
+    return eta * (1.0 / rho - 1.0 / rho0) / (rho * rho)
 
 
 def apf_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray | None, prm) -> tuple:

@@ -42,8 +42,8 @@ class CommonParams:
     def __post_init__(self):
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if f.name in ("mode", "limits"):
-                choices = MODES if f.name == "mode" else LIMIT_MODES
+            if f.name in _CHOICES:
+                choices = _CHOICES[f.name]
                 if value not in choices:
                     raise MjsoftError(f"must be one of {', '.join(choices)}; got {value!r}", key=f.name)
             elif f.name == "preserve_speed":
@@ -102,6 +102,7 @@ class CommonParams:
         return dataclasses.asdict(self)
 
 
+_CHOICES = {"mode": MODES, "limits": LIMIT_MODES, "tip_current_xy": ("up", "always", "never")}
 # Gains that may be switched off.
 _MAY_BE_ZERO = {"damping", "K_pz_norm", "K_pz0_norm", "K_Dz", "z_max", "K_omega", "K_D", "c", "c_perp",
                 "K_damp", "eta", "head_on_sin"}
@@ -129,6 +130,9 @@ class MFIParams(CommonParams):
     r_b: float = 0.03             # m
     # Head-on rule for Eq. (7): |l_o| is kept at least head_on_sin (sine of the smallest approach angle).
     head_on_sin: float = 0.1      # -
+    # Sec. IV: the tip's current of Eq. (7) is projected into the xy plane "up" (when its z component
+    # is positive, the paper), "always" or "never" (Eq. (8) only; Eq. (10) keeps the true current).
+    tip_current_xy: str = "up"
 
     def _check(self) -> None:
         if not self.r_b < self.r_l:
