@@ -1,0 +1,238 @@
+"""Offscreen rendering of records: frame sampling, labels, videos, stills, GIFs, the CLI.
+
+Rendering tests skip cleanly where no offscreen OpenGL context can be made.
+"""
+
+import argparse
+import os
+
+import numpy as np
+import pytest
+
+from mjsoft import render
+from mjsoft.errors import MjsoftError
+from mjsoft.record import RecordWriter, load_record
+
+mujoco = render.mujoco
+
+needs_gl = pytest.mark.skipif(not render.gl_available(), reason="no offscreen OpenGL (MUJOCO_GL)")
+
+# A two-link stand-in with the project's element names: links, tip and goal sites, an obstacle,
+# the floor and the front/side cameras. Rendering does not depend on the arm's internals.
+XML = """
+<mujoco>
+  <worldbody>
+    <light pos="0 0 2"/>
+    <geom name="floor" type="plane" size="1 1 .1" rgba=".8 .8 .8 1"/>
+    <camera name="front" pos="0 -1.2 .3" xyaxes="1 0 0 0 0 1"/>
+    <camera name="side" pos="1.2 0 .3" xyaxes="0 1 0 0 0 1"/>
+    <geom name="obstacle0" type="box" pos=".2 0 .3" size=".02 .1 .1" rgba=".1 .1 .1 1"/>
+    <body name="seg1_link1">
+      <joint name="j1" type="hinge" axis="0 1 0"/>
+      <geom type="capsule" fromto="0 0 0 0 0 .2" size=".02"/>
+      <body name="seg1_link2" pos="0 0 .2">
+        <joint name="j2" type="hinge" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 0 0 .2" size=".02"/>
+        <site name="tip" pos="0 0 .2"/>
+      </body>
+    </body>
+    <site name="goal" pos=".15 0 .35" size=".01" rgba="1 0 0 1"/>
+  </worldbody>
+</mujoco>
+"""
+
+
+@pytest.fixture(scope="module")
+def model():
+    return mujoco.MjModel.from_xml_string(XML)
+
+
+def make_record(out, model, name="run", steps=100, dt=0.01, phase=0.0):
+    """A record of a swinging two-link arm, logged as the episode runner does."""
+    data = mujoco.MjData(model)
+    tip_id = model.site("tip").id
+    with RecordWriter(out, name) as rec:
+        rec.write_task("# stand-in task\n")
+        rec.write_params({"policy": "mfi"})
+        rec.log.set_static(goal=[0.15, 0.0, 0.35])
+        for k in range(steps):
+            data.qpos[:] = [0.9 * np.sin(3 * k * dt + phase), 0.6 * np.sin(2 * k * dt)]
+            mujoco.mj_kinematics(model, data)
+            tip = data.site_xpos[tip_id].copy()
+            sensed = np.array([[0.18, 0.0, tip[2]], [0.18, 0.0, 0.2]])
+            rec.log.append(time=k * dt, q_command=np.zeros(6), q_measured=np.zeros(6), tip_command=tip,
+                           tip_measured=tip, sensed_points=sensed, sensed_valid=[tip[0] > 0, True],
+                           sensed_from=np.array([tip, [0.0, 0.0, 0.2]]), action=np.zeros(6),
+                           status=1 if k == steps - 1 else 0, qpos=data.qpos)
+        rec.write_metrics({"status": "reached"})
+    return rec.path
+
+
+def read_video(path):
+    """(width, height), frames (F, h, w, 3) via the bundled ffmpeg (mediapy.read_video fails with it)."""
+    import imageio_ffmpeg
+
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    w, h = meta["size"]
+    frames = np.stack([np.frombuffer(b, np.uint8).reshape(h, w, 3) for b in gen])
+    return (w, h), frames
+
+
+def test_frame_indices_sample_the_log_in_real_time():
+    t = np.arange(100) * 0.01                                  # 1 s at 100 Hz, last step 0.99 s
+    idx = render.frame_indices(t, fps=10)
+    np.testing.assert_array_equal(idx, np.arange(0, 100, 10))  # frames at 0, 0.1, ... 0.9 s
+    assert len(render.frame_indices(np.arange(101) * 0.01, fps=10)) == 11
+    np.testing.assert_array_equal(render.frame_indices(np.array([0.0, 0.5]), fps=4), [0, 0, 1])
+    assert render.frame_indices(np.zeros(0), 20).size == 0
+
+
+def test_parse_size():
+    assert render.parse_size("640x480") == (640, 480)
+    for bad in ("640", "0x10", "axb"):
+        with pytest.raises(MjsoftError, match="size"):
+            render.parse_size(bad)
+
+
+def test_label_draws_text_in_the_corner():
+    frame = np.full((48, 64, 3), 128, np.uint8)
+    out = render.label(frame, ["MFI", "t = 1.00 s"])
+    assert out.shape == frame.shape and out.dtype == np.uint8
+    assert (out[:24] != 128).any() and (out[32:] == 128).all()  # two lines at the top, nothing below
+    assert (frame == 128).all()  # input untouched
+
+
+@needs_gl
+def test_short_render_has_the_right_frames(tmp_path, model):
+    rec = make_record(tmp_path, model)
+    video = render.render_record(rec, tmp_path / "v.mp4", model=model, size=(64, 48), fps=10,
+                                 progress=False)
+    assert video == tmp_path / "v.mp4"
+    size, frames = read_video(video)
+    assert size == (64, 48) and len(frames) == 10
+    assert np.abs(frames[0].astype(int) - frames[-1]).mean() > 1.0  # the arm moved
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+@needs_gl
+def test_record_round_trip_re_renders_frames(tmp_path, model):
+    rec = load_record(make_record(tmp_path, model))
+    src = render.FrameSource(rec, model=model, camera="side", size=(64, 48))
+    try:
+        a, b = src.render(0), src.render(rec.n_steps - 1)
+        again = src.render(0)
+    finally:
+        src.close()
+    assert a.shape == (48, 64, 3) and a.dtype == np.uint8
+    assert not np.array_equal(a, b)
+    np.testing.assert_array_equal(a, again)  # a frame depends only on the log row
+
+
+@needs_gl
+def test_decorations_are_drawn(tmp_path, model):
+    rec = load_record(make_record(tmp_path, model))
+    src = render.FrameSource(rec, model=model, size=(64, 48))
+    try:
+        plain_log = dict(rec.log, sensed_valid=np.zeros_like(rec.log["sensed_valid"]),
+                         tip_measured=np.full_like(rec.log["tip_measured"], np.nan),
+                         goal=np.full(3, np.nan))
+        decorated = src.render(rec.n_steps - 1)
+        src.log = plain_log
+        plain = src.render(rec.n_steps - 1)
+    finally:
+        src.close()
+    assert (decorated != plain).any()
+
+
+@needs_gl
+def test_side_by_side_holds_the_shorter_run(tmp_path, model):
+    a = make_record(tmp_path, model, "mfi", steps=100)
+    b = make_record(tmp_path, model, "apf", steps=50, phase=1.0)
+    video = render.render_side_by_side(a, b, tmp_path / "cmp.mp4", size=(64, 48), fps=10,
+                                       models=(model, None), progress=False)
+    size, frames = read_video(video)
+    assert size == (128, 48) and len(frames) == 10
+    right = frames[:, :, 64:].astype(int)
+    assert np.abs(right[6] - right[9]).mean() < np.abs(frames[0, :, :64].astype(int) - frames[9, :, :64]).mean()
+
+
+@needs_gl
+def test_still_and_gif(tmp_path, model):
+    import mediapy
+
+    rec = make_record(tmp_path, model)
+    png = render.still(rec, tmp_path / "still.png", model=model, size=(64, 48))
+    assert mediapy.read_image(png).shape[:2] == (48, 64)
+    gif = render.gif(rec, tmp_path / "a.gif", model=model, size=(32, 24), fps=5, progress=False)
+    assert gif.stat().st_size > 0 and gif.read_bytes()[:3] == b"GIF"
+    with pytest.raises(MjsoftError, match="gif"):
+        render.gif(rec, tmp_path / "a.mp4", model=model)
+
+
+@needs_gl
+def test_bad_camera_size_or_model_is_a_user_error(tmp_path, model):
+    rec = make_record(tmp_path, model)
+    with pytest.raises(MjsoftError, match="no camera 'top'.*front"):
+        render.render_record(rec, tmp_path / "v.mp4", model=model, camera="top", progress=False)
+    with pytest.raises(MjsoftError, match="even"):
+        render.render_record(rec, tmp_path / "v.mp4", model=model, size=(65, 48), progress=False)
+    other = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><freejoint/><geom size='.1'/>"
+                                           "</body></worldbody></mujoco>")
+    with pytest.raises(MjsoftError, match="nq"):
+        render.render_record(rec, tmp_path / "v.mp4", model=other, progress=False)
+    assert not (tmp_path / "v.mp4").exists()
+
+
+def _cli(argv):
+    parser = argparse.ArgumentParser()
+    render.add_cli(parser.add_subparsers())
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def test_cli_on_a_missing_record_is_a_user_error(tmp_path):
+    with pytest.raises(MjsoftError, match="no such directory"):
+        _cli(["render", str(tmp_path / "nope")])
+
+
+def _shipped_task():
+    try:
+        from mjsoft.model import build_model
+        from mjsoft.tasks import available_tasks, load_task
+    except ImportError:
+        return None
+    names = available_tasks()
+    if not names:
+        return None
+    task = load_task(names[0])
+    return task, build_model(task.arm, task.scene, plant=task.plant)
+
+
+@needs_gl
+def test_cli_rebuilds_the_model_from_the_task(tmp_path, capsys):
+    found = _shipped_task()
+    if found is None:
+        pytest.skip("no shipped task or model builder yet")
+    task, model = found
+    with RecordWriter(tmp_path, "real") as rec:
+        rec.write_task(task)
+        rec.write_params({})
+        rec.log.set_static(goal=task.goal)
+        n = len(task.start_q)
+        for k in range(3):
+            qpos = model.qpos0.copy()
+            rec.log.append(time=0.1 * k, q_command=np.zeros(n), q_measured=np.zeros(n),
+                           tip_command=task.goal, tip_measured=task.goal, sensed_points=np.zeros((1, 3)),
+                           sensed_valid=[False], action=np.zeros(n), status=0, qpos=qpos)
+    video = tmp_path / "real.mp4"
+    assert _cli(["render", str(rec.path), "--video", str(video), "--size", "64x48", "--fps", "10",
+                 "--quiet"]) == 0
+    assert "ms/frame" in capsys.readouterr().out
+    assert read_video(video)[1].shape == (3, 48, 64, 3)
+
+
+def test_gl_probe_reports_a_broken_backend():
+    assert render.gl_available("not-a-backend") is False
+    assert isinstance(render.gl_available(), bool)
+    assert os.environ.get("MUJOCO_GL")  # set before mujoco was imported
