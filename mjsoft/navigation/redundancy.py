@@ -39,27 +39,41 @@ def dls_pinv(J: np.ndarray, damping: float) -> np.ndarray:
     return np.linalg.solve(A, J).T
 
 
+def _svd_terms(J: np.ndarray, damping: float) -> tuple[np.ndarray, np.ndarray]:
+    """From one SVD of J (k, n): its damped pseudo-inverse (n, k) and the exact null-space projector
+    I - V_r V_r^T (n, n), rank r counting singular values above 1e-10 of the largest."""
+    n = J.shape[1]
+    if n == 0:
+        return np.zeros((0, J.shape[0])), np.zeros((0, 0))
+    U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    pinv = (Vt.T * (s / (s * s + damping * damping))) @ U.T
+    r = int(np.count_nonzero(s > 1e-10 * s[0])) if s.size and s[0] > 0 else 0
+    V = Vt[:r]
+    N = -V.T @ V
+    N.flat[:: n + 1] += 1.0
+    return pinv, N
+
+
 def task_priority(J_t, pdot_t, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping=0.02):
     """Eqs. (22)-(24) with the smooth blending of Eq. (25), unconstrained.
 
     q_dot = J_t^+ p_t + lam_b Jt~^+ (p_b - J_b J_t^+ p_t) + lam_b N_t (I - Jt~^+ Jt~) z + (1 - lam_b) N_t z,
-    N_t = I - J_t^+ J_t, Jt~ = J_b N_t. Shapes: J_t, J_b (3, n); pdot (3,); z (n,) or None.
+    N_t = I - J_t^+ J_t, Jt~ = J_b N_t. The pseudo-inverses that map task velocities are damped
+    (bounded); the projectors N_t and I - Jt~^+ Jt~ are exact (from the SVD), so the lower-priority
+    terms never disturb the tip task. Shapes: J_t, J_b (3, n); pdot (3,); z (n,) or None.
     Returns (q_dot_t, q_dot_low): the tip term and the sum of the lower-priority terms, each (n,).
     """
-    Jt_pinv = dls_pinv(J_t, damping)
+    if (J_b is None or lam_b == 0.0) and z is None:
+        return dls_pinv(J_t, damping) @ pdot_t, np.zeros(J_t.shape[1])
+    Jt_pinv, N_t = _svd_terms(J_t, damping)
     qt = Jt_pinv @ pdot_t                                     # (22) q_dot_t
     low = np.zeros_like(qt)
-    if (J_b is None or lam_b == 0.0) and z is None:
-        return qt, low
-    N_t = -Jt_pinv @ J_t
-    N_t.flat[:: N_t.shape[0] + 1] += 1.0
     if J_b is not None and lam_b > 0.0:
         Jtil = J_b @ N_t
-        Jtil_pinv = dls_pinv(Jtil, damping)
+        Jtil_pinv, N_til = _svd_terms(Jtil, damping)
         low += lam_b * (Jtil_pinv @ (pdot_b - J_b @ qt))      # (22) q_dot_b
         if z is not None:
-            Nz = z - Jtil_pinv @ (Jtil @ z)
-            low += N_t @ (lam_b * Nz + (1.0 - lam_b) * z)     # (22) q_dot_c1 + (23) q_dot_c2
+            low += N_t @ (lam_b * (N_til @ z) + (1.0 - lam_b) * z)   # (22) q_dot_c1 + (23) q_dot_c2
     elif z is not None:
         low += N_t @ z                                        # (23) q_dot_c2, lam_c2 = 1
     return qt, low
@@ -142,28 +156,63 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
         if limits == "clip":
             q = np.clip(q, lo, hi)
         else:
-            tip_ok = bool(np.all(qt >= lo) and np.all(qt <= hi))
-            sat = np.zeros(q.shape, bool)
-            if not tip_ok:
-                qt, sat = box_dls(J_t, pdot_t, lo, hi, damping)
-            n_sat = int(sat.sum())
-            if n_sat and not sat.all() and (low.any() or J_b is not None):
-                # Lower-priority tasks over the free chambers only, in the tip task's null space.
-                free = ~sat
-                Jb_f = None if J_b is None else J_b[:, free]
-                pb = None if J_b is None else pdot_b - J_b @ qt
-                zf = None if z is None else z[free]
-                _, low_f = task_priority(J_t[:, free], np.zeros(3), Jb_f, pb, lam_b, zf, damping)
-                low = np.zeros_like(q)
-                low[free] = low_f
-            elif n_sat:
-                low = np.zeros_like(q)
-            # Largest s in [0, 1] with lo <= qt + s low <= hi (qt is feasible).
-            with np.errstate(divide="ignore", invalid="ignore"):
-                up = np.where(low > 0, (hi - qt) / low, np.inf)
-                dn = np.where(low < 0, (lo - qt) / low, np.inf)
-            scale = float(min(1.0, up.min(initial=np.inf), dn.min(initial=np.inf)))
-            scale = max(scale, 0.0)
-            q = np.clip(qt + scale * low, lo, hi)
+            q, n_sat, scale = _resolve_limited(J_t, pdot_t, lo, hi, J_b, pdot_b, lam_b, z, damping, qt, low)
     return q, {"limits_bound": not feasible, "n_saturated": n_sat, "lower_scale": scale,
                "tip_residual": float(np.linalg.norm(J_t @ q - pdot_t))}
+
+
+def _scale_limit(qt, low, lo, hi):
+    """Largest s in [0, 1] with lo <= qt + s low <= hi (qt feasible), and a mask of the chambers that limit it."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(low > 0, (hi - qt) / low, np.where(low < 0, (lo - qt) / low, np.inf))
+    j = int(np.argmin(ratio))
+    s = float(min(1.0, max(ratio[j], 0.0)))
+    # Every chamber already blocked (ratio ~ 0) is held at once: fewer re-solves on a bound.
+    block = (ratio <= 1e-9) if s <= 1e-9 else (np.arange(len(qt)) == j)
+    return s, block
+
+
+def _resolve_limited(J_t, pdot_t, lo, hi, J_b, pdot_b, lam_b, z, damping, qt, low):
+    """Saturation in the null space: each chamber that stops a task is fixed at its bound and the
+    tasks are re-solved over the free chambers (tip first, as a box-constrained problem; then the
+    body and z terms in its null space). Returns (q_dot, number of saturated chambers, scale of the
+    lower-priority terms in the last pass)."""
+    n = J_t.shape[1]
+    fixed = np.zeros(n, bool)
+    fixed_val = np.zeros(n)
+    has_low = J_b is not None or z is not None
+    tip_ok = bool(np.all(qt >= lo) and np.all(qt <= hi))
+    sat = np.zeros(n, bool)
+    best = None                  # the tip residual of the first pass: later passes must keep it
+    prev = None
+    for _ in range(n + 1):
+        if not tip_ok:
+            free = ~fixed
+            qt = fixed_val.copy()
+            sat = fixed.copy()
+            if free.any():
+                r = pdot_t - J_t[:, fixed] @ fixed_val[fixed]
+                qt[free], sat[free] = box_dls(J_t[:, free], r, lo[free], hi[free], damping)
+            if has_low:
+                low = np.zeros(n)
+                use = ~sat
+                if use.any():
+                    pb = None if J_b is None else pdot_b - J_b @ qt
+                    _, low[use] = task_priority(J_t[:, use], np.zeros(3), None if J_b is None else J_b[:, use],
+                                                pb, lam_b, None if z is None else z[use], damping)
+        res = float(np.linalg.norm(J_t @ qt - pdot_t))
+        if best is None:
+            best = res
+        elif res > best + 1e-9 + 1e-3 * float(np.linalg.norm(pdot_t)):
+            qt, low, sat, fixed, scale = prev          # holding that chamber would cost the tip: undo
+            break
+        scale, block = _scale_limit(qt, low, lo, hi)
+        if scale >= 1.0 or not has_low or fixed.all():
+            break
+        prev = (qt, low, sat, fixed.copy(), scale)
+        # The chambers that stop the lower-priority terms: hold them at the bound they reach, re-solve.
+        fixed |= block
+        fixed_val[block] = np.where(low[block] > 0, hi[block], lo[block])
+        tip_ok = False
+    q = np.clip(qt + scale * low, lo, hi)
+    return q, int((sat | fixed).sum()), scale

@@ -1,0 +1,134 @@
+"""Task-priority redundancy resolution (Eqs. (22)-(25)), damped pseudo-inverse, actuator limits."""
+
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from mjsoft import kinematics
+from mjsoft.arm import load_arm
+from mjsoft.navigation import redundancy as rd
+
+ARM = load_arm("sim3")
+TIP = (3, 1.0)
+MU = 0.02
+
+
+def jac(q, pts=(TIP, (2, 0.5))):
+    return kinematics.points_and_jacobians(ARM, q, list(pts))[1]
+
+
+def test_blend_weight_eq25():
+    assert rd.blend_weight(0.01, 0.02, 0.06) == 1.0
+    assert rd.blend_weight(0.06, 0.02, 0.06) == 0.0
+    assert rd.blend_weight(0.04, 0.02, 0.06) == pytest.approx(0.5)
+    r = np.linspace(0.0, 0.08, 801)
+    w = np.array([rd.blend_weight(x, 0.02, 0.06) for x in r])
+    assert np.all(np.diff(w) <= 1e-12) and np.max(np.abs(np.diff(w))) < 0.01   # monotone, continuous
+
+
+def test_damped_pinv_is_bounded_near_singularity():
+    rng = np.random.default_rng(0)
+    U, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    V, _ = np.linalg.qr(rng.normal(size=(9, 9)))
+    for sigma_min in [1.0, 1e-2, 1e-4, 1e-8, 0.0]:
+        J = U @ np.diag([30.0, 2.0, sigma_min]) @ V[:3]
+        P = rd.dls_pinv(J, MU)
+        assert np.linalg.norm(P, 2) <= 1 / (2 * MU) + 1e-9
+        assert np.all(np.isfinite(P))
+    J = U @ np.diag([30.0, 2.0, 1.0]) @ V[:3]             # well conditioned: close to the true pinv
+    np.testing.assert_allclose(rd.dls_pinv(J, MU), np.linalg.pinv(J), atol=1e-3)
+
+
+def test_task_priority_tracks_tip_and_uses_null_space():
+    q = np.array([0.01, 0.02, 0.015, 0.02, 0.005, 0.01, 0.012, 0.02, 0.03])
+    Jp = jac(q)
+    J_t, J_b = Jp[0], Jp[1]
+    v_t = np.array([0.01, -0.005, 0.002])
+    v_b = np.array([-0.01, 0.01, 0.0])
+    z = np.full(9, 0.01)
+    qt, low = rd.task_priority(J_t, v_t, J_b, v_b, 1.0, z, MU)
+    np.testing.assert_allclose(J_t @ (qt + low), v_t, atol=2e-6)        # tip task unchanged
+    err0 = np.linalg.norm(J_b @ qt - v_b)
+    assert np.linalg.norm(J_b @ (qt + low) - v_b) < 0.5 * err0          # body task improved
+    _, low0 = rd.task_priority(J_t, v_t, J_b, v_b, 0.0, z, MU)          # lambda_b = 0: Eq. (23) only
+    np.testing.assert_allclose(J_t @ low0, 0.0, atol=2e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_box_dls_matches_reference_solver(seed):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(3, 9)) * rng.uniform(0.1, 30, size=9)
+    b = rng.normal(size=3)
+    lo = -rng.uniform(0, 0.05, 9) * (rng.uniform(size=9) > 0.4)
+    hi = rng.uniform(0.01, 0.1, 9)
+    x, sat = rd.box_dls(A, b, lo, hi, MU)
+    ref = lsq_linear(np.vstack([A, MU * np.eye(9)]), np.concatenate([b, np.zeros(9)]), bounds=(lo, hi),
+                     tol=1e-14, lsmr_tol="auto", max_iter=1000)
+    cost = lambda y: np.sum((A @ y - b) ** 2) + MU**2 * np.sum(y**2)   # noqa: E731
+    assert np.all(x >= lo) and np.all(x <= hi)
+    assert cost(x) <= cost(ref.x) + 1e-10
+
+
+def _at_lmin():
+    q = ARM.q_min.copy()
+    J_t = jac(q, [TIP])[0]
+    dt = 0.01
+    return q, J_t, (ARM.q_min - q) / dt, (ARM.q_max - q) / dt
+
+
+def test_limit_aware_resolution_tracks_the_tip_on_the_bound():
+    # At q = l_min, moving the tip sideways needs chamber 1 of each section to shorten: J+ p makes
+    # those rates negative. Clipping loses much of the tip command; the limit-aware resolution
+    # bends with the other chambers instead and tracks it.
+    q, J_t, lo, hi = _at_lmin()
+    v = np.array([0.02, 0.0, 0.0006])             # feasible: v_z >~ 0.024 |v_xy| at the straight pose
+    assert (rd.dls_pinv(J_t, MU) @ v).min() < 0
+    clip, _ = rd.resolve(J_t, v, lo, hi, damping=MU, limits="clip")
+    aware, info = rd.resolve(J_t, v, lo, hi, damping=MU)
+    assert np.all(aware >= lo) and np.all(aware <= hi)
+    assert info["limits_bound"] and info["n_saturated"] > 0
+    assert np.linalg.norm(J_t @ aware - v) < 1e-3 * np.linalg.norm(v)
+    assert np.linalg.norm(J_t @ clip - v) > 0.15 * np.linalg.norm(v)
+    # A goal below: every rate of J+ p is negative, clipping stalls; the limit-aware resolution
+    # gives the best feasible motion (sideways, the optimum of the box problem).
+    v = np.array([0.02, 0.0, -0.005])
+    assert (rd.dls_pinv(J_t, MU) @ v).max() < 0
+    clip, _ = rd.resolve(J_t, v, lo, hi, damping=MU, limits="clip")
+    aware, _ = rd.resolve(J_t, v, lo, hi, damping=MU)
+    np.testing.assert_allclose(clip, 0.0)
+    best, _ = rd.box_dls(J_t, v, lo, hi, MU)
+    np.testing.assert_allclose(aware, best)
+    assert np.linalg.norm(J_t @ aware - v) < 0.3 * np.linalg.norm(v)
+    assert (J_t @ aware)[0] > 0.015
+
+
+def test_limit_aware_resolution_with_body_and_z_stays_in_the_box():
+    q = ARM.q_min.copy()
+    q[[1, 2, 4]] = [0.02, 0.044, 0.01]
+    Jp = jac(q)
+    lo, hi = (ARM.q_min - q) / 0.01, (ARM.q_max - q) / 0.01
+    v_t = np.array([0.0, 0.02, -0.01])
+    v_b = np.array([0.03, 0.0, 0.0])
+    z = np.full(9, 0.02)
+    qd, info = rd.resolve(Jp[0], v_t, lo, hi, J_b=Jp[1], pdot_b=v_b, lam_b=1.0, z=z, damping=MU)
+    assert np.all(qd >= lo - 1e-12) and np.all(qd <= hi + 1e-12)
+    best, _ = rd.box_dls(Jp[0], v_t, lo, hi, MU)
+    # The tip keeps its priority: as well tracked as by the tip task alone.
+    assert np.linalg.norm(Jp[0] @ qd - v_t) <= np.linalg.norm(Jp[0] @ best - v_t) + 1e-6
+    # When nothing binds, the result is Eqs. (22)-(24) unchanged.
+    q2 = np.full(9, 0.022)
+    Jp2 = jac(q2)
+    lo2, hi2 = (ARM.q_min - q2) / 0.01, (ARM.q_max - q2) / 0.01
+    qd2, info2 = rd.resolve(Jp2[0], v_t, lo2, hi2, J_b=Jp2[1], pdot_b=v_b, lam_b=0.7, z=z, damping=MU)
+    qt, low = rd.task_priority(Jp2[0], v_t, Jp2[1], v_b, 0.7, z, MU)
+    assert not info2["limits_bound"]
+    np.testing.assert_allclose(qd2, qt + low)
+
+
+def test_tip_only_mode_ignores_body_and_z():
+    q = np.full(9, 0.022)
+    Jp = jac(q)
+    big = np.full(9, 10.0)
+    qd, _ = rd.resolve(Jp[0], np.array([0.01, 0, 0]), -big, big, J_b=Jp[1], pdot_b=np.ones(3), lam_b=1.0,
+                       z=np.ones(9), damping=MU, tip_only=True)
+    np.testing.assert_allclose(qd, rd.dls_pinv(Jp[0], MU) @ np.array([0.01, 0, 0]))
