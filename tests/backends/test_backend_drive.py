@@ -1,6 +1,10 @@
 """``mjsoft drive`` end to end on the in-process fake board, and ``load_commands``."""
 
 import json
+import os
+import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -8,6 +12,9 @@ import pytest
 from mjsoft import cli
 from mjsoft.backends import protocol as P
 from mjsoft.backends.drive import load_commands
+from mjsoft.backends.pipeline import resolve_map
+from mjsoft.backends.pneumatic import PneumaticBackend
+from mjsoft.errors import MjsoftError
 
 
 def _wild_commands(arm, T=40):
@@ -90,7 +97,6 @@ def test_drive_refuses_a_real_port_without_confirmation(tmp_path, board, arm, ca
 def test_bad_replay_files_are_user_errors(tmp_path, arm, content, words):
     src = tmp_path / "bad.npy"
     np.save(src, content)
-    from mjsoft.errors import MjsoftError
     with pytest.raises(MjsoftError, match=words):
         load_commands(src, arm.n_chambers)
 
@@ -100,3 +106,71 @@ def test_missing_replay_and_bad_arguments(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
     assert cli.main(["drive", "--replay", str(tmp_path / "nope")]) == 2
     assert "--port" in capsys.readouterr().err
+
+
+def test_drive_with_the_calibrated_map(tmp_path, arm):
+    src = tmp_path / "q.npy"
+    np.save(src, np.tile(arm.q_max, (10, 1)))
+    rc, out = _drive(tmp_path, "--replay", str(src), "--map", "calibrated", "--slew-rate", "1e9")
+    assert rc == 0
+    with np.load(out / "log.npz") as log:
+        np.testing.assert_allclose(log["p_guarded"][-1], np.rint(resolve_map(arm, "calibrated").pressure(arm.q_max)))
+
+
+def test_drive_task_runs_the_policy_on_the_fake_board(tmp_path):
+    tasks = pytest.importorskip("mjsoft.tasks")
+    if "plane" not in tasks.available_tasks():
+        pytest.skip("no shipped 'plane' task")
+    rc, out = _drive(tmp_path, "--task", "plane", "--steps", "30")
+    assert rc == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "done" and metrics["n_frames"] == 30 and metrics["source"] == "task plane"
+    assert 0 < metrics["p_guarded_max"] <= metrics["p_max"]
+
+
+def _spawn(args, **kw):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    return subprocess.Popen([sys.executable, "-m", "mjsoft.cli", *args], env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+
+
+def test_drive_vents_and_keeps_the_record_on_sigterm(tmp_path, arm):
+    src = tmp_path / "q.npy"
+    np.save(src, np.tile(arm.l_mid, (2000, 1)))          # 20 s at 100 Hz: far longer than the test
+    out = tmp_path / "rec"
+    child = _spawn(["drive", "--dry-run", "--replay", str(src), "--out", str(out), "--dt", "0.01"])
+    try:
+        line = child.stderr.readline()               # "frame 50: p = ..." once it is driving
+        assert line.startswith("frame 50:"), line + child.stderr.read()
+        child.send_signal(signal.SIGTERM)
+        rc = child.wait(timeout=10)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert rc == 128 + signal.SIGTERM
+    metrics = json.loads((out / "metrics.json").read_text())
+    frames = json.loads((out / "frames.json").read_text())
+    assert metrics["status"] == "interrupted" and 0 < metrics["n_frames"] < 2000
+    assert frames[-1]["kind"] == "vent" and frames[-1]["reply"].startswith("ACK")
+    assert P.parse_ack(P.parse(frames[-1]["reply"])).state == "VENTED"
+
+
+@pytest.mark.parametrize("where", [["--pty"], ["--tcp", "127.0.0.1:0"]])
+def test_fake_device_command(where, arm):
+    child = _spawn(["fake-device", *where, "--fault", "drop-ack=5"])
+    try:
+        port = child.stdout.readline().strip()
+        assert port.startswith("/dev/") or port.startswith("socket://127.0.0.1:"), child.stderr.read()
+        with PneumaticBackend(arm, port, ack_timeout=0.1, boot_timeout=2.0) as rig:
+            reports = [rig.command(arm.l_mid) for _ in range(12)]
+        assert any(r.missed for r in reports) and reports[-1].state == "ARMED"
+        child.send_signal(signal.SIGINT)
+        assert child.wait(timeout=5) == 0
+    finally:
+        if child.poll() is None:
+            child.kill()
+
+
+def test_fake_device_rejects_unknown_faults(capsys):
+    assert cli.main(["fake-device", "--fault", "gremlins"]) == 2
+    assert "unknown fault 'gremlins'" in capsys.readouterr().err
