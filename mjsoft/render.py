@@ -129,14 +129,27 @@ def _as_mjmodel(built) -> mujoco.MjModel:
 
 
 def model_for_record(record: Record) -> mujoco.MjModel:
-    """Rebuild the record's MuJoCo model from its ``task.toml`` (mjsoft.tasks + mjsoft.model)."""
+    """Rebuild the record's MuJoCo model from its ``task.toml`` (mjsoft.tasks + mjsoft.model).
+
+    Builder options other than the defaults (``links_per_segment``, ``gravity``, ``timestep``) are
+    read from ``params.json`` under ``"model"``, so a run with a non-default model re-renders too.
+    """
     try:
         from mjsoft.model import build_model
         from mjsoft.tasks import load_task
     except ImportError as err:
         raise MjsoftError(f"cannot rebuild the model: {err}", file=str(record.task_file)) from None
     task = load_task(record.task_file)
-    return _as_mjmodel(build_model(task.arm, task.scene, plant=task.plant))
+    options = record.params.get("model") or {}
+    if not isinstance(options, dict):
+        raise MjsoftError("must be a table of build_model options", file=str(record.path / "params.json"),
+                          key="model")
+    try:
+        built = build_model(task.arm, task.scene, plant=task.plant, **options)
+    except TypeError as err:
+        raise MjsoftError(f"bad build_model options: {err}", file=str(record.path / "params.json"),
+                          key="model") from None
+    return _as_mjmodel(built)
 
 
 def _record(record: Record | str | os.PathLike) -> Record:
@@ -187,11 +200,14 @@ class FrameSource:
         camera: camera name in the model, or "free" for MuJoCo's default free camera.
         size: (width, height), pixels.
         trail_rgba: colour of the tip trail.
+        tendons: draw the chamber tendons (inside the arm; each is drawn as many capsules, which
+            doubles the cost of a frame on a software renderer).
     """
 
     def __init__(self, record: Record, *, model: mujoco.MjModel | None = None,
                  renderer: mujoco.Renderer | None = None, camera: str = DEFAULT_CAMERA,
-                 size: tuple[int, int] = DEFAULT_SIZE, trail_rgba=DEFAULT_TRAIL_RGBA):
+                 size: tuple[int, int] = DEFAULT_SIZE, trail_rgba=DEFAULT_TRAIL_RGBA,
+                 tendons: bool = False):
         self.record, self.log = record, record.log
         self.model = model if model is not None else model_for_record(record)
         nq = self.log["qpos"].shape[1]
@@ -203,6 +219,8 @@ class FrameSource:
         self.data = mujoco.MjData(self.model)
         self.renderer = renderer or make_renderer(self.model, *size)
         self.trail_rgba = trail_rgba
+        self.option = mujoco.MjvOption()
+        self.option.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = int(tendons)
         self.line_px = max(1.5, size[1] / 160)
         tip = self.log["tip_measured"]
         finite = tip[np.all(np.isfinite(tip), axis=1)]
@@ -236,7 +254,7 @@ class FrameSource:
         if m.nflex:
             mujoco.mj_flex(m, d)
         r = self.renderer
-        r.update_scene(d, camera=self.camera)
+        r.update_scene(d, camera=self.camera, scene_option=self.option)
         self._decorate(r.scene, i)
         return r.render()
 
@@ -245,7 +263,7 @@ class FrameSource:
         sphere = mujoco.mjtGeom.mjGEOM_SPHERE
         goal = log["goal"]
         if np.all(np.isfinite(goal)):
-            _add_geom(scene, sphere, [0.025 * s, 0, 0], goal, GOAL_RGBA)
+            _add_geom(scene, sphere, [0.012 * s, 0, 0], goal, GOAL_RGBA)
         # Tip trail: capsules joining (subsampled) logged tip positions up to now.
         tip = log["tip_measured"][: i + 1]
         step = max(1, int(np.ceil(len(tip) / MAX_TRAIL_SEGMENTS)))
@@ -261,7 +279,7 @@ class FrameSource:
             p = points[j]
             if not np.all(np.isfinite(p)):
                 continue
-            _add_geom(scene, sphere, [0.012 * s, 0, 0], p, SENSED_RGBA)
+            _add_geom(scene, sphere, [0.008 * s, 0, 0], p, SENSED_RGBA)
             if origin is not None:
                 a = origin[j]
             elif j == 0 and self._tip_site is not None:
@@ -396,7 +414,7 @@ def render_record(record_path: Record | str | os.PathLike, video_path: str | os.
 
 def render_side_by_side(record_a: Record | str | os.PathLike, record_b: Record | str | os.PathLike,
                         video_path: str | os.PathLike, *, labels: tuple[str, str] = ("MFI", "APF"),
-                        camera: str = DEFAULT_CAMERA, size: tuple[int, int] = DEFAULT_SIZE,
+                        camera: str = DEFAULT_CAMERA, size: tuple[int, int] = (480, 360),
                         fps: float = DEFAULT_FPS, progress: bool = True,
                         models: tuple[mujoco.MjModel | None, mujoco.MjModel | None] = (None, None)
                         ) -> pathlib.Path:
