@@ -29,7 +29,9 @@ def load_commands(path: str | os.PathLike, n: int) -> tuple[np.ndarray, dict]:
     """Length commands (T, n), m, from a record folder (log.npz ``q_command`` + metrics.json),
     an .npz with ``q_command``, an .npy, or a .csv (comma separated, optional header line).
 
-    Returns (q, meta) with meta the record's metrics.json (empty for plain files).
+    Returns (q, meta): meta is the record's metrics.json (empty for plain files) with ``dt`` set
+    when the record tells the control period (metrics or params.json ``dt``/``control_dt``, else
+    the spacing of log.npz ``time``).
     Raises MjsoftError naming the file for anything unreadable, mis-shaped or non-finite.
     """
     p = pathlib.Path(path)
@@ -40,9 +42,10 @@ def load_commands(path: str | os.PathLike, n: int) -> tuple[np.ndarray, dict]:
             log = p / "log.npz"
             if not log.is_file():
                 raise MjsoftError("a record folder needs log.npz", file=str(p))
-            metrics = p / "metrics.json"
-            if metrics.is_file():
-                meta = json.loads(metrics.read_text())
+            for name in ("params.json", "metrics.json"):
+                if (p / name).is_file():
+                    loaded = json.loads((p / name).read_text())
+                    meta.update(loaded if isinstance(loaded, dict) else {})
             p, key = log, "q_command"
         if p.suffix == ".npz":
             key = "q_command"
@@ -50,6 +53,8 @@ def load_commands(path: str | os.PathLike, n: int) -> tuple[np.ndarray, dict]:
                 if key not in data:
                     raise MjsoftError(f"no array 'q_command' (has: {', '.join(data.files)})", file=str(p))
                 q = np.asarray(data[key], dtype=float)
+                if "time" in data and data["time"].size > 1:
+                    meta.setdefault("time_step", float(np.median(np.diff(data["time"]))))
         elif p.suffix == ".npy":
             q = np.asarray(np.load(p), dtype=float)
         elif p.suffix == ".csv":
@@ -68,6 +73,11 @@ def load_commands(path: str | os.PathLike, n: int) -> tuple[np.ndarray, dict]:
     bad = np.flatnonzero(~np.all(np.isfinite(q), axis=1))
     if bad.size:
         raise MjsoftError(f"row {bad[0]} has non-finite lengths", file=str(p), key=key)
+    for name in ("dt", "control_dt", "control_timestep", "time_step"):
+        value = meta.get(name)
+        if isinstance(value, (int, float)) and value > 0 and math.isfinite(value):
+            meta["dt"] = float(value)
+            break
     return q, meta
 
 
@@ -208,7 +218,7 @@ def drive(args) -> int:
     if args.replay:
         commands, meta = load_commands(args.replay, arm.n_chambers)
         if dt is None:
-            dt = float(meta.get("dt") or meta.get("control_timestep") or 0.02)
+            dt = meta.get("dt", 0.02)
         if args.steps:
             commands = commands[: args.steps]
         source = f"replay {args.replay} ({len(commands)} frames)"

@@ -174,3 +174,14 @@ def test_fake_device_command(where, arm):
 def test_fake_device_rejects_unknown_faults(capsys):
     assert cli.main(["fake-device", "--fault", "gremlins"]) == 2
     assert "unknown fault 'gremlins'" in capsys.readouterr().err
+
+
+def test_load_commands_from_a_run_record(tmp_path, arm):
+    rec = tmp_path / "run"
+    rec.mkdir()
+    q = np.tile(arm.l_mid, (7, 1))
+    np.savez(rec / "log.npz", q_command=q, time=np.arange(7) * 0.01)
+    (rec / "metrics.json").write_text(json.dumps({"status": "reached"}))
+    got, meta = load_commands(rec, arm.n_chambers)
+    np.testing.assert_array_equal(got, q)
+    assert meta["dt"] == pytest.approx(0.01) and meta["status"] == "reached"
