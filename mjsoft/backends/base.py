@@ -130,7 +130,7 @@ class Backend(abc.ABC):
     """A plant that takes chamber-length commands: the MuJoCo model or the pneumatic rig.
 
     Use it as a context manager: entering opens (and, unless ``auto_arm=False``, arms);
-    leaving vents and closes, whatever the reason. Subclasses implement the five methods below
+    leaving vents and closes, whatever the reason. Subclasses implement the methods below
     and share :class:`mjsoft.backends.pipeline.CommandPipeline` for the command stream.
     """
 

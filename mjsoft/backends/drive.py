@@ -286,7 +286,7 @@ def fake_device(args) -> int:
     from mjsoft.arm import load_arm
     from mjsoft.backends.fake_device import serve
     arm = load_arm(args.arm)
-    return serve(pty=not args.tcp, tcp=args.tcp, faults=args.fault,
+    return serve(tcp=args.tcp, faults=args.fault,
                  n_channels=args.channels or arm.n_chambers,
                  p_max=args.p_max if args.p_max is not None else arm.pressure_max,
                  protocol=args.protocol, tau=args.tau)

@@ -441,10 +441,10 @@ class FakeRegulatorBoard:
             self.cycles += 1
 
 
-def serve(*, pty: bool = True, tcp: str | None = None, faults=(), n_channels: int = 6,
+def serve(*, tcp: str | None = None, faults=(), n_channels: int = 6,
           p_max: float = 3.0e5, protocol: int = P.PROTOCOL_VERSION, tau: float = 0.05,
           watchdog: float = P.WATCHDOG_S, out=print) -> int:
-    """The ``mjsoft fake-device`` command: serve a board until Ctrl-C."""
+    """The ``mjsoft fake-device`` command: serve a board on a pty (or TCP ``host:port``) until Ctrl-C."""
     kw = dict(faults=Faults.parse(faults), n_channels=n_channels, p_max=p_max, protocol=protocol,
               tau=tau, watchdog=watchdog)
     if tcp:
