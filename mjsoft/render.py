@@ -35,7 +35,7 @@ DEFAULT_SIZE = (640, 480)
 DEFAULT_FPS = 20.0
 
 GOAL_RGBA = (0.9, 0.1, 0.1, 1.0)
-SENSED_RGBA = (1.0, 0.55, 0.0, 1.0)
+SENSED_RGBA = (0.1, 0.85, 0.2, 1.0)  # green: stands out from the orange arm, blue sky, grey floor
 TRAIL_RGBA = {"MFI": (0.12, 0.35, 0.95, 1.0), "APF": (0.9, 0.15, 0.15, 1.0)}
 DEFAULT_TRAIL_RGBA = (0.12, 0.35, 0.95, 1.0)
 MAX_TRAIL_SEGMENTS = 400  # trail points are subsampled beyond this, so the scene never overflows
@@ -221,7 +221,7 @@ class FrameSource:
         self.trail_rgba = trail_rgba
         self.option = mujoco.MjvOption()
         self.option.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = int(tendons)
-        self.line_px = max(1.5, size[1] / 160)
+        self.line_px = max(2.0, size[1] / 120)
         tip = self.log["tip_measured"]
         finite = tip[np.all(np.isfinite(tip), axis=1)]
         reach = float(np.max(np.linalg.norm(finite, axis=1))) if len(finite) else 0.0
@@ -263,7 +263,7 @@ class FrameSource:
         sphere = mujoco.mjtGeom.mjGEOM_SPHERE
         goal = log["goal"]
         if np.all(np.isfinite(goal)):
-            _add_geom(scene, sphere, [0.012 * s, 0, 0], goal, GOAL_RGBA)
+            _add_geom(scene, sphere, [0.025 * s, 0, 0], goal, GOAL_RGBA)
         # Tip trail: capsules joining (subsampled) logged tip positions up to now.
         tip = log["tip_measured"][: i + 1]
         step = max(1, int(np.ceil(len(tip) / MAX_TRAIL_SEGMENTS)))
@@ -279,7 +279,7 @@ class FrameSource:
             p = points[j]
             if not np.all(np.isfinite(p)):
                 continue
-            _add_geom(scene, sphere, [0.008 * s, 0, 0], p, SENSED_RGBA)
+            _add_geom(scene, sphere, [0.018 * s, 0, 0], p, SENSED_RGBA)
             if origin is not None:
                 a = origin[j]
             elif j == 0 and self._tip_site is not None:
