@@ -47,7 +47,8 @@ class Navigate(base.Task):
         params = MFIParams.from_dict(task.controller_overrides("mfi"))
         self.points = kinematics.active_points(arm, params.active_points_per_segment)
         self.cutoff = params.r_l2
-        self.margin = max(s.outer_radius for s in arm.segments) + SENSING_EXTRA_MARGIN
+        self.margin = task.sensing_margin if task.sensing_margin is not None \
+            else max(s.outer_radius for s in arm.segments) + SENSING_EXTRA_MARGIN
         self._sensor = None
         self.sampled = task
         self._reached_since = None

@@ -42,6 +42,7 @@ class Task:
     randomize_obstacle_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     controller: dict = dataclasses.field(default_factory=dict, compare=False)  # {"mfi": {...}, "apf": {...}}
     settle_time: float = 0.0      # s the tip must stay inside the tolerance to count as reached
+    sensing_margin: float | None = None   # m obstacle inflation for sensing; None: arm radius + 8 mm
     source: str | None = dataclasses.field(default=None, compare=False)
 
     @property
@@ -82,6 +83,8 @@ class Task:
         for o in self.obstacles:
             lines += ["", "[[obstacle]]", f"shape = {_toml(o.shape)}", f"position = {_toml(o.position)}",
                       f"size = {_toml(o.size)}", f"euler = {_toml(o.euler)}"]
+        if self.sensing_margin is not None:
+            lines += ["", "[sensing]", f"margin = {_toml(self.sensing_margin)}"]
         if any(self.randomize_goal) or any(self.randomize_obstacle_position):
             lines += ["", "[randomize]", f"goal = {_toml(self.randomize_goal)}",
                       f"obstacle_position = {_toml(self.randomize_obstacle_position)}"]
@@ -174,6 +177,9 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
     rand_goal = rand_t.vector("goal", (0.0, 0.0, 0.0), length=3, nonnegative=True)
     rand_obs = rand_t.vector("obstacle_position", (0.0, 0.0, 0.0), length=3, nonnegative=True)
     rand_t.done()
+    sense_t = top.table("sensing")
+    sensing_margin = sense_t.number("margin", None, nonnegative=True)
+    sense_t.done()
     controller = _controller_overrides(top.table("controller"))
     top.done()
     reach = arm.total_length + float(np.max(arm.q_max))
@@ -185,7 +191,7 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
                 plant=plant, duration=duration, control_dt=control_dt, start_q=tuple(start_q),
                 start_base=tuple(start_base), goal=tuple(goal), tolerance=tolerance, obstacles=tuple(obstacles),
                 randomize_goal=rand_goal, randomize_obstacle_position=rand_obs, controller=controller,
-                settle_time=settle_time, source=source)
+                settle_time=settle_time, sensing_margin=sensing_margin, source=source)
 
 
 def load_task(name_or_path: str | pathlib.Path) -> Task:
