@@ -120,17 +120,26 @@ def task_commands(task_name: str, *, max_steps: int | None = None, seed: int = 0
 
 
 def run_commands(backend, commands, *, dt: float, clock=time.monotonic, sleep=time.sleep,
-                 on_report=None) -> int:
-    """Send each command once per period ``dt`` (late steps are not caught up). Returns the count."""
+                 on_report=None, heartbeat: float | None = None) -> int:
+    """Send each command once per period ``dt`` (late steps are not caught up). Returns the count.
+
+    While waiting longer than ``heartbeat`` (default the protocol's HEARTBEAT_S) it calls
+    ``backend.read()`` so that a slow replay does not trip the board's watchdog.
+    """
+    from mjsoft.backends.protocol import HEARTBEAT_S
+    beat = HEARTBEAT_S if heartbeat is None else heartbeat
     t0 = clock()
     k = 0
     for k, q in enumerate(commands, start=1):
         report = backend.command(q)
         if on_report is not None:
             on_report(k, report)
-        wait = t0 + k * dt - clock()
-        if wait > 0:
-            sleep(wait)
+        while (wait := t0 + k * dt - clock()) > 0:
+            if wait <= beat:
+                sleep(wait)
+                break
+            sleep(beat)
+            backend.read()
     return k
 
 

@@ -152,11 +152,15 @@ class CommandPipeline:
         self.p_max = float(arm.pressure_max if p_max is None else min(p_max, arm.pressure_max))
         self.dt = float(dt)
         self.slew_rate = float(slew_rate)
-        self.max_step = self.slew_rate * self.dt
         if self.max_step < RESOLUTION:
             raise MjsoftError(f"slew rate × period = {self.max_step} Pa is below {RESOLUTION} Pa per frame",
                               key="slew_rate")
         self.reset()
+
+    @property
+    def max_step(self) -> float:
+        """Largest pressure change per frame, Pa: slew rate × control period."""
+        return self.slew_rate * self.dt
 
     def reset(self) -> None:
         """After a vent: the pressure is back to zero, so the next ramp starts from zero."""

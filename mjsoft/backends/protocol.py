@@ -78,10 +78,9 @@ def parse(line: bytes | str) -> Frame:
     body, star, crc = line.rpartition(b"*")
     if not star or len(crc) != 4:
         raise FrameError("FORMAT", f"no '*CCCC' checksum in {line[:40]!r}")
-    try:
-        want = int(crc, 16)
-    except ValueError:
-        raise FrameError("FORMAT", f"checksum {crc!r} is not hex") from None
+    if not all(c in b"0123456789ABCDEFabcdef" for c in crc):
+        raise FrameError("FORMAT", f"checksum {crc!r} is not hex")
+    want = int(crc, 16)
     if crc16(body) != want:
         raise FrameError("CRC", f"checksum mismatch in {line[:40]!r}")
     try:

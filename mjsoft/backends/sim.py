@@ -57,7 +57,7 @@ class SimBackend(Backend):
         h = float(self.physics.timestep())
         self._n_steps = max(1, int(round(self.pipeline.dt / h)))
         if not math.isclose(self._n_steps * h, self.pipeline.dt, rel_tol=1e-6):
-            # keep the control period honest: the slew step is per command, not per second
+            # the period actually simulated; the slew step (rate × period) follows it
             self.pipeline.dt = self._n_steps * h
         self.state = "VENTED"
 

@@ -181,3 +181,22 @@ def test_tcp_transport(arm, q_mid):
         assert board.received(P.VENT)
     finally:
         board.stop()
+
+
+def test_slow_replay_keeps_the_watchdog_fed_with_heartbeats(board_factory, rig_on, q_mid):
+    from mjsoft.backends.drive import run_commands
+    clock = FakeClock()
+    board = board_factory(clock=clock)
+
+    def sleep(dt):
+        clock.advance(dt)
+        board.wait_cycles()
+
+    with rig_on(board) as rig:
+        n = run_commands(rig, [q_mid] * 3, dt=0.5, clock=clock, sleep=sleep)   # 0.5 s > 250 ms watchdog
+        assert n == 3 and board.state == "ARMED"
+    assert len(board.received(P.HB)) >= 3 * 4
+    with pytest.raises(DeviceFault, match="WATCHDOG"):                # the same without heartbeats
+        with rig_on(board, auto_arm=False) as rig:
+            rig.arm(clear_fault=True)
+            run_commands(rig, [q_mid] * 3, dt=0.5, clock=clock, sleep=sleep, heartbeat=1.0)
