@@ -102,6 +102,7 @@ def plot_comparison(records: Mapping[str, str | os.PathLike | Mapping], out_stem
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     if not records:
         raise ValueError("plot_comparison needs at least one record")
@@ -137,16 +138,19 @@ def plot_comparison(records: Mapping[str, str | os.PathLike | Mapping], out_stem
         ax3.scatter(*goal, color="k", marker="*", s=120, label="goal", depthshade=False)
     if points:
         allp = np.concatenate(points)
-        lo, hi = allp.min(axis=0), allp.max(axis=0)
-        pad = 0.1 * max(float(np.max(hi - lo)), 1e-3)
-        lo, hi = lo - pad, hi + pad
+        # A cube around the data: equal scale on the three axes without squashing a flat path.
+        centre = (allp.min(axis=0) + allp.max(axis=0)) / 2
+        half = 0.55 * max(float(np.max(allp.max(axis=0) - allp.min(axis=0))), 2e-3)
+        lo, hi = centre - half, centre + half
         if scene is not None:
             for ob in scene.obstacles:
                 _draw_obstacle(ax3, ob, lo, hi)
         ax3.set_xlim(lo[0], hi[0])
         ax3.set_ylim(lo[1], hi[1])
         ax3.set_zlim(lo[2], hi[2])
-        ax3.set_box_aspect(hi - lo)  # equal scale on the three axes
+        ax3.set_box_aspect((1, 1, 1))
+    for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
+        axis.set_major_locator(MaxNLocator(4))
     ax3.set_xlabel("x (m)")
     ax3.set_ylabel("y (m)")
     ax3.set_zlabel("z (m)")

@@ -445,6 +445,7 @@ def render_side_by_side(record_a: Record | str | os.PathLike, record_b: Record |
         for ia, ib in zip(*idx, strict=True):
             left = label(src_a.render(ia), _caption(recs[0].log, ia, labels[0]))
             right = label(src_b.render(ib), _caption(recs[1].log, ib, labels[1]))
+            right[:, :2] = 0  # a thin divider
             yield np.concatenate([left, right], axis=1)
 
     try:
