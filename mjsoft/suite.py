@@ -66,8 +66,6 @@ class Navigate(base.Task):
         if task.arm.planar:
             start = np.concatenate([self.sampled.start_base, start])
         physics.reset_to(start)
-        self._sensor = ClosestPointSensor(physics.model.ptr, physics.obstacle_geom_ids(), self.cutoff,
-                                          self.margin)
         self._reached_since = None
         self.reached_time = None
         super().initialize_episode(physics)
@@ -94,6 +92,9 @@ class Navigate(base.Task):
     # --- observation, reward, termination --------------------------------------------------------
     def sense(self, physics: SoftArmPhysics):
         """(query points (1+M, 3), closest obstacle points (1+M, 3), valid (1+M,), distances (1+M,))."""
+        if self._sensor is None:
+            self._sensor = ClosestPointSensor(physics.model.ptr, physics.obstacle_geom_ids(), self.cutoff,
+                                              self.margin)
         query = np.vstack([physics.tip_position()[None], physics.body_points(self.points)])
         closest, valid, dist = self._sensor.sense(physics.data.ptr, query)
         return query, closest, valid, dist

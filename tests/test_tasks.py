@@ -1,0 +1,113 @@
+"""Task files: the shipped ones load; every kind of mistake is one MjsoftError naming file and key."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mjsoft import MjsoftError
+from mjsoft.tasks import available_tasks, load_task
+
+GOOD = """\
+name = "t"
+arm = "sim3"
+base = "fixed"
+plant = "kinematic"
+duration = 5.0
+
+[goal]
+position = [0.2, 0.0, 0.3]
+tolerance = 0.005
+
+[[obstacle]]
+shape = "box"
+position = [0.12, 0.0, 0.40]
+size = [0.10, 0.10, 0.002]
+euler = [0.0, 0.4, 0.0]
+
+[randomize]
+goal = [0.02, 0.02, 0.02]
+obstacle_position = [0.01, 0.01, 0.01]
+"""
+
+
+def write(tmp_path, text):
+    p = tmp_path / "task.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("name", available_tasks())
+def test_shipped_tasks_load_and_round_trip(name, tmp_path):
+    task = load_task(name)
+    assert task.duration > 0 and len(task.start_q) == task.arm.n_chambers
+    again = load_task(write(tmp_path, task.to_toml()))
+    assert again == task
+
+
+def test_defaults_and_sampling(tmp_path):
+    task = load_task(write(tmp_path, GOOD))
+    np.testing.assert_array_equal(task.start_q, task.arm.q_min)
+    a, b, c = task.sample(0), task.sample(0), task.sample(1)
+    assert a == b and a != c
+    assert np.all(np.abs(np.subtract(a.goal, task.goal)) <= 0.02)
+    assert a.randomize_goal == (0.0, 0.0, 0.0)
+
+
+def test_arm_path_relative_to_task_file(tmp_path):
+    from mjsoft.resources import models_dir
+
+    (tmp_path / "my_arm.toml").write_text((models_dir() / "proto2.toml").read_text().replace('"proto2"', '"mine"'))
+    text = GOOD.replace('arm = "sim3"', 'arm = "my_arm.toml"').replace("[0.2, 0.0, 0.3]", "[0.03, 0.0, 0.08]")
+    task = load_task(write(tmp_path, text))
+    assert task.arm.name == "mine" and task.arm.n_segments == 2
+
+
+BAD = [
+    (GOOD.replace('name = "t"\n', ""), "name", "missing"),
+    (GOOD.replace('arm = "sim3"', 'arm = "nope"'), "arm", "no such arm"),
+    (GOOD.replace('plant = "kinematic"', 'plant = "hydraulic"'), "plant", "one of"),
+    (GOOD.replace("duration = 5.0", "duration = -1.0"), "duration", "positive"),
+    (GOOD.replace("duration = 5.0", "duration = nan"), "duration", "finite"),
+    (GOOD.replace("duration = 5.0", 'duration = "long"'), "duration", "number"),
+    (GOOD + "\nspeed = 3\n", "randomize.speed", "unknown key"),
+    ("speed = 3\n" + GOOD, "speed", "unknown key"),
+    (GOOD.replace('shape = "box"', 'shape = "torus"'), "obstacle[0].shape", "one of"),
+    (GOOD.replace("size = [0.10, 0.10, 0.002]", "size = [0.1, 0.1]"), "obstacle[0].size", "3 entries"),
+    (GOOD.replace("size = [0.10, 0.10, 0.002]", "size = [0.1, -0.1, 0.002]"), "obstacle[0].size", "positive"),
+    (GOOD.replace("position = [0.2, 0.0, 0.3]", "position = [0.2, 0.0]"), "goal.position", "3 entries"),
+    (GOOD.replace("tolerance = 0.005", "tolerance = 0"), "goal.tolerance", "positive"),
+    (GOOD.replace("duration = 5.0", "duration = 5.0\nstart_q = [0.0, 0.0]"), "start_q", "9 entries"),
+    (GOOD.replace("duration = 5.0", "duration = 5.0\nstart_q = [0.1, 0, 0, 0, 0, 0, 0, 0, 0]"), "start_q",
+     "outside"),
+    (GOOD.replace("goal = [0.02, 0.02, 0.02]", "goal = [-0.02, 0.02, 0.02]"), "randomize.goal", "negative"),
+    (GOOD + "\n[controller]\nv_dd = 0.02\n", "controller.v_dd", "unknown"),
+    (GOOD + "\n[controller]\nv_d = -0.02\n", "controller.v_d", "positive"),
+    (GOOD + "\n[controller.apf]\nbogus = 1\n", "controller.apf.bogus", "unknown"),
+    (GOOD.replace("[0.2, 0.0, 0.3]", "[2.0, 0.0, 0.3]"), "goal.position", "reach"),
+    (GOOD.replace('base = "fixed"', 'base = "fixed"\nstart_base = [0.1, 0.0]'), "start_base", "planar"),
+    ("name = \n", None, "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text,key,reason", BAD)
+def test_bad_task_files(tmp_path, text, key, reason):
+    p = write(tmp_path, text)
+    with pytest.raises(MjsoftError) as info:
+        load_task(p)
+    msg = str(info.value)
+    assert str(p) in msg and reason in msg and "\n" not in msg
+    if key:
+        assert f"'{key}'" in msg
+
+
+def test_cli_bad_task_exit_2_no_traceback_no_run(tmp_path):
+    p = write(tmp_path, GOOD.replace("tolerance = 0.005", "tolerance = -1"))
+    out = tmp_path / "out"
+    res = subprocess.run([sys.executable, "-m", "mjsoft.cli", "run", str(p), "--out", str(out)],
+                         capture_output=True, text=True)
+    assert res.returncode == 2, res.stderr
+    assert "Traceback" not in res.stderr and "goal.tolerance" in res.stderr
+    assert res.stderr.strip().count("\n") == 0
+    assert not out.exists()  # no half-run
