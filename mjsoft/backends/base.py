@@ -153,8 +153,9 @@ class Backend(abc.ABC):
         """Measured state without a new setpoint (the rig's heartbeat)."""
 
     @abc.abstractmethod
-    def vent(self) -> None:
-        """Drop every pressure to zero now. Never raises for a lost link: it tries, logs, returns."""
+    def vent(self) -> bool:
+        """Drop every pressure to zero now. Never raises for a lost link: it tries, logs, and
+        returns whether the vent was confirmed."""
 
     @abc.abstractmethod
     def close(self) -> None:

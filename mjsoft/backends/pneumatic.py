@@ -135,11 +135,15 @@ class PneumaticBackend(Backend):
         return entry
 
     def _fail(self, reason: str) -> DeviceFault:
-        """Vent, record the fault, and build the exception to raise."""
-        self.vent()
+        """Vent, record the fault, and build the exception to raise (saying whether the vent was
+        acknowledged: a hung board may still hold pressure)."""
+        acked = self.vent()
         self.state = "FAULT"
-        self._log.append({"kind": "fault", "t": self._t(), "reason": reason})
-        return DeviceFault(f"{reason}; the rig has been vented", file=self.port)
+        self._log.append({"kind": "fault", "t": self._t(), "reason": reason, "vent_acknowledged": acked})
+        if acked:
+            return DeviceFault(f"{reason}; the rig has been vented", file=self.port)
+        return DeviceFault(f"{reason}; VENT sent but NOT acknowledged: the board may still hold pressure, "
+                           "close the supply valve", file=self.port)
 
     # --- Backend ------------------------------------------------------------------------------------
     def open(self) -> None:
@@ -283,24 +287,27 @@ class PneumaticBackend(Backend):
         return Telemetry(self._t(), ack.p_measured, self.pipeline.map.length(ack.p_measured), ack.state,
                          ack.fault)
 
-    def vent(self) -> None:
-        """Send VENT (up to three tries); never raises. The board honours VENT in every state."""
+    def vent(self) -> bool:
+        """Send VENT (up to three tries); never raises. The board honours VENT in every state.
+
+        Returns True when the board acknowledged it (False: no port, or no answer).
+        """
         self._armed = False
         self.pipeline.reset()
         if self._ser is None:
-            return
+            return False
         for attempt in range(3):
             try:
                 seq, sent, f, raw, _ = self._exchange(P.VENT, timeout=min(self.ack_timeout, 0.1))
             except DeviceFault as err:
                 self._log.append({"kind": "vent-failed", "t": self._t(), "reason": str(err)})
-                return
+                return False
             self._entry("vent", seq, sent, raw, attempt=attempt)
-            if f is not None:
-                if f.kind == P.ACK:
-                    ack = P.parse_ack(f)
-                    self.state, self.fault = ack.state, ack.fault
-                return
+            if f is not None and f.kind == P.ACK:
+                ack = P.parse_ack(f)
+                self.state, self.fault = ack.state, ack.fault
+                return True
+        return False
 
     def close(self) -> None:
         if self._ser is not None and self._own_serial:

@@ -94,13 +94,14 @@ class SimBackend(Backend):
         return Telemetry(self._t, np.asarray(self.pipeline.map.pressure(q), dtype=float), q, self.state,
                          tip=tip)
 
-    def vent(self) -> None:
+    def vent(self) -> bool:
         """Zero pressure: command the lengths the map gives for 0 Pa (0 m for the paper's map)."""
         self.pipeline.reset()
         if self.physics is not None and self.state != "CLOSED":
             self.physics.set_command(self.pipeline.map.length(np.zeros(self.n)))
             self._log.append({"kind": "vent", "seq": self._seq, "t": self._t})
             self.state = "VENTED"
+        return True
 
     def close(self) -> None:
         self.state = "CLOSED"

@@ -29,7 +29,7 @@ def test_clean_run_tracks_the_setpoint_and_vents_on_exit(board, rig_on, q_mid):
 
 def test_one_dropped_ack_is_tolerated_and_logged(board_factory, rig_on, q_mid):
     board = board_factory(faults=Faults(drop_ack=7))
-    with rig_on(board) as rig:
+    with rig_on(board, ack_timeout=0.05) as rig:
         reports = [rig.command(q_mid) for _ in range(20)]
     missed = [r for r in reports if r.missed]
     assert missed and all(np.isnan(r.p_measured).all() for r in missed)
@@ -37,7 +37,7 @@ def test_one_dropped_ack_is_tolerated_and_logged(board_factory, rig_on, q_mid):
 
 
 def test_all_acks_dropped_faults_and_vents(board, rig_on, q_mid):
-    with rig_on(board) as rig:
+    with rig_on(board, ack_timeout=0.05) as rig:
         rig.command(q_mid)
         board.faults.drop_ack = 1
         with pytest.raises(DeviceFault, match="no valid acknowledgement for 2 frames in a row"):
@@ -47,7 +47,7 @@ def test_all_acks_dropped_faults_and_vents(board, rig_on, q_mid):
 
 
 def test_corrupt_crc_from_the_board(board, rig_on, q_mid):
-    with rig_on(board) as rig:
+    with rig_on(board, ack_timeout=0.05) as rig:
         board.faults.corrupt_crc = 4          # every 4th reply damaged: tolerated
         for _ in range(12):
             rig.command(q_mid)
@@ -71,10 +71,10 @@ def test_corrupt_board_cannot_even_handshake(board_factory, arm):
 def test_silent_board_faults_the_host(board_factory, rig_on, q_mid):
     board = board_factory(faults=Faults(silence=10))
     with pytest.raises(DeviceFault, match="no valid acknowledgement") as err:
-        with rig_on(board) as rig:
+        with rig_on(board, ack_timeout=0.05) as rig:
             for _ in range(20):
                 rig.command(q_mid)
-    assert "vented" in str(err.value)
+    assert "VENT sent but NOT acknowledged" in str(err.value)     # a hung board: no false comfort
     vents = [e for e in rig.log() if e["kind"] == "vent"]
     assert len(vents) >= 3 and all(v["reply"] is None for v in vents)   # tried, unanswered
 

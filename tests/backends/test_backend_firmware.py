@@ -108,6 +108,7 @@ def test_firmware_watchdog(firmware_port, arm):
             rig.command(arm.l_mid)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("avr-gcc") is None
                     or not pathlib.Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino").is_dir(),
                     reason="avr-gcc / arduino-core-avr not installed")
