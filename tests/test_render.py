@@ -236,3 +236,15 @@ def test_gl_probe_reports_a_broken_backend():
     assert render.gl_available("not-a-backend") is False
     assert isinstance(render.gl_available(), bool)
     assert os.environ.get("MUJOCO_GL")  # set before mujoco was imported
+
+
+def test_no_gl_is_one_line_user_error(monkeypatch, model):
+    def broken(*args, **kwargs):
+        raise RuntimeError("eglInitialize failed\nsecond line")
+
+    monkeypatch.setattr(render.mujoco, "Renderer", broken)
+    monkeypatch.setattr(render, "_use_osmesa", lambda: False)
+    with pytest.raises(MjsoftError) as err:
+        render.make_renderer(model, 64, 48)
+    msg = str(err.value)
+    assert "\n" not in msg and "eglInitialize failed" in msg and "osmesa" in msg.lower()
