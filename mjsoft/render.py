@@ -400,6 +400,8 @@ def render_record(record_path: Record | str | os.PathLike, video_path: str | os.
         The video path.
     """
     rec = _record(record_path)
+    if rec.n_steps == 0:
+        raise MjsoftError("the record has no steps to render", file=str(rec.path / "log.npz"))
     w, h = _check_size(size, _codec(video_path))
     src = FrameSource(rec, model=model, camera=camera, size=(w, h))
     idx = frame_indices(rec.log["time"], fps)
@@ -424,6 +426,9 @@ def render_side_by_side(record_a: Record | str | os.PathLike, record_b: Record |
     one model and renderer.
     """
     recs = [_record(record_a), _record(record_b)]
+    for r in recs:
+        if r.n_steps == 0:
+            raise MjsoftError("the record has no steps to render", file=str(r.path / "log.npz"))
     w, h = _check_size(size, _codec(video_path))
     model_a = models[0] if models[0] is not None else model_for_record(recs[0])
     same = models[1] is None and recs[1].task_toml == recs[0].task_toml

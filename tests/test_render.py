@@ -248,3 +248,11 @@ def test_no_gl_is_one_line_user_error(monkeypatch, model):
         render.make_renderer(model, 64, 48)
     msg = str(err.value)
     assert "\n" not in msg and "eglInitialize failed" in msg and "osmesa" in msg.lower()
+
+
+def test_empty_partial_record_is_a_user_error(tmp_path, model):
+    with pytest.raises(KeyboardInterrupt):
+        with RecordWriter(tmp_path, "empty") as rec:
+            raise KeyboardInterrupt
+    with pytest.raises(MjsoftError, match="no steps"):
+        render.render_record(rec.path, tmp_path / "v.mp4", model=model, progress=False)
