@@ -3,13 +3,19 @@
 Layout (../shared/design/mujoco4_notes.md): every segment i of length L0_i is cut into N rigid links of
 length ds = L0_i / N. Link k carries *disc* k (k = 1..N) at its centre, i.e. at arc length k·ds; disc 0
 of segment i is the last disc of the previous segment (or the base). The joints of link k sit midway
-between disc k-1 and disc k: hinges about x and y (bending), a hinge about z (torsion) and an axial
-slide (extension). Without the torsion hinge a chain of universal joints twists by itself when it bends
-out of the x or y plane (2° per segment at 3 rad, 11-56 mm at the tip of sim3); with it every modal
-arc is exact: R = Rx·Ry·Rz of the arc's zero-twist rotation. Odd links list their joints as
-[slide, x, y, z], even links as [x, y, z, slide]: alternating the side of the slide cancels the offset a
-slide on one side of the bend gives. Joint stiffness is E·I/ds (bending), G·J/ds (torsion) and E·A_w/ds
-(slide) of the hollow tube; damping is ``DAMPING_TIME`` times the stiffness.
+between disc k-1 and disc k: a ball joint (bending and torsion) and an axial slide (extension).
+A universal joint (two hinges) was measured first: a chain of them twists by itself when it bends out of
+the x or y plane (2° per segment at 3 rad bend, 11-56 mm at the tip of sim3). A ball joint's spring acts
+on the rotation vector, whose axial part is the rod's true torsion strain, so every modal (zero-twist)
+arc is exact. Its stiffness is isotropic: E·I/ds in bending and also in torsion (1.5 × the tube's G·J,
+which keeps the torsional buckling that pushed chambers cause, Σ F·r² > torsion stiffness·ds, away).
+The slide comes first, so its extension e lengthens the parent's side of the joint; a bent chain then
+turns its chords off the arc by (β/2)·(e − 2c)/(ds + e). The joint therefore sits ``c`` = (mid-range
+extension)/2 nearer the previous disc (ds/2 − c before it, ds/2 + c after it): centred between the discs
+at mid-range extension, which shrinks that offset 3-4× on random commands. (Alternating the joint order
+link by link cancels it too, but makes odd and even links differ and the rod drift into twist.)
+Slide stiffness is E·A_w/ds of the
+hollow tube; damping is ``DAMPING_TIME`` times the stiffness.
 
 Each chamber is a spatial tendon through sites at radius r on the discs 0..N of its own segment
 (chamber 1 at 0° on +x, 2 at 120°, 3 at 240°). A tendon through the disc centres (the *spine*) and a fixed
@@ -20,8 +26,7 @@ Naming scheme (1-based segments i, links/discs k, chambers j; everything is read
 
 ==========================  ===============================================================
 ``seg{i}_link{k}``          body and its capsule geom (collides with obstacles and floor only)
-``seg{i}_link{k}_bx/_by``   bending hinges about the link's x / y axis
-``seg{i}_link{k}_tw``       torsion hinge about the link axis
+``seg{i}_link{k}_bend``     ball joint (bending, torsion)
 ``seg{i}_link{k}_ax``       axial slide along the link axis
 ``seg{i}_disc{k}``          site at the disc centre (backbone point at arc length k·ds), k = 0..N
 ``seg{i}_disc{k}_ch{j}``    chamber site at radius r on disc k, k = 0..N
@@ -56,8 +61,9 @@ import numpy as np
 PLANTS = ("kinematic", "length", "pressure")
 DEFAULT_LINKS = 8          # links per segment: speed/accuracy trade-off measured in `mjsoft bench model`
 DEFAULT_TIMESTEP = 0.002   # s, `discrete` integrator
-DAMPING_TIME = 0.02        # s, joint damping = DAMPING_TIME × joint stiffness
-KP_RATIO = 300.0           # length servo gain / chamber stiffness of the tube
+DAMPING_TIME = 0.1         # s, joint damping = DAMPING_TIME × stiffness: ~critical for the slowest modes
+KP_RATIO = 3000.0          # length servo gain / chamber stiffness of the tube (300: 0.17 mm servo sag)
+CHAMBER_TAU = 0.05         # s, first-order lag of every chamber actuator (filling time)
 BASE_RANGE = 1.0           # m, planar-base travel (±) on x and y
 BASE_MASS = 0.5            # kg
 BASE_KP = 4000.0           # N/m, base slide servos
@@ -79,6 +85,11 @@ def links_or_default(links_per_segment: int | None) -> int:
     if n < 2:
         raise ValueError(f"links_per_segment must be >= 2, got {links_per_segment}")
     return n
+
+
+def joint_offset(seg, n_links: int) -> float:
+    """How far (m) each joint of a segment sits nearer the previous disc: half the mid-range slide."""
+    return 0.5 * seg.l_mid / n_links
 
 
 def floor_height(arm) -> float:
@@ -175,35 +186,39 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
         nxt = arm.segments[i].length / n_links if i < arm.n_segments else 0.0
         k_bend = E * seg.second_moment / ds
         k_axial = E * seg.wall_area / ds
-        k_twist = arm.material.shear_modulus * seg.polar_moment / ds
+        c = joint_offset(seg, n_links)
         _disc_sites(parent, i, 0, seg.actuator_radius, disc_z)
         for k in range(1, n_links + 1):
-            pos = (0, 0, disc_z + ds / 2) if k == 1 else (0, 0, ds)
+            pos = (0, 0, disc_z + ds / 2 - c) if k == 1 else (0, 0, ds)
             body = parent.add_body(name=f"seg{i}_link{k}", pos=pos)
             # Mass and inertia of the tube between this link's two joints (half links at the tip).
             last = k == n_links
-            ahead = (nxt / 2 if nxt else 0.0) if last else ds / 2
-            m, inertia = _link_inertia(seg, arm.material.density, n_phys, ds / 2 + ahead)
+            # Body k spans its joint to the next joint: ds, or up to the next segment's first joint.
+            if not last:
+                ahead = ds / 2 - c
+            elif nxt:
+                ahead = nxt / 2 - joint_offset(arm.segments[i], n_links)
+            else:
+                ahead = 0.0
+            m, inertia = _link_inertia(seg, arm.material.density, n_phys, ds / 2 + c + ahead)
             body.explicitinertial = True
             body.mass = m
-            body.ipos = (0, 0, (ds / 2 + ahead) / 2)
+            body.ipos = (0, 0, (ds / 2 + c + ahead) / 2)
             body.inertia = inertia
             slide = dict(name=f"seg{i}_link{k}_ax", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(0, 0, 1),
                          stiffness=[k_axial, 0, 0], damping=[DAMPING_TIME * k_axial, 0, 0])
-            hinges = [dict(name=f"seg{i}_link{k}_{a}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=ax,
-                           stiffness=[kk, 0, 0], damping=[DAMPING_TIME * kk, 0, 0])
-                      for a, ax, kk in (("bx", (1, 0, 0), k_bend), ("by", (0, 1, 0), k_bend),
-                                        ("tw", (0, 0, 1), k_twist))]
-            for j in ([slide, *hinges] if k % 2 else [*hinges, slide]):
-                body.add_joint(**j)
-            end = ds / 2 + ahead
+            ball = dict(name=f"seg{i}_link{k}_bend", type=mujoco.mjtJoint.mjJNT_BALL,
+                        stiffness=[k_bend, 0, 0], damping=[DAMPING_TIME * k_bend, 0, 0])
+            body.add_joint(**slide)
+            body.add_joint(**ball)
+            end = ds / 2 + c + ahead
             body.add_geom(name=f"seg{i}_link{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                           fromto=(0, 0, 0, 0, 0, max(end, 1e-4)), size=(seg.outer_diameter / 2, 0, 0),
                           material="arm_mat", contype=_ARM_BITS[0], conaffinity=_ARM_BITS[1],
                           group=0)
-            _disc_sites(body, i, k, seg.actuator_radius, ds / 2)
+            _disc_sites(body, i, k, seg.actuator_radius, ds / 2 + c)
             parent = body
-        disc_z = ds / 2
+        disc_z = ds / 2 + c
         for j in range(1, 4):
             t = spec.add_tendon(name=f"seg{i}_ch{j}", width=0.15 * seg.chamber_diameter,
                                 rgba=CHAMBER_RGBA[j - 1])
@@ -255,11 +270,19 @@ def _actuators(spec, arm, plant: str) -> None:
             else:
                 a.set_to_position(kp=KP_RATIO * k_ch[i - 1], dampratio=1.0)
                 a.ctrlrange = (0.5 * (seg.length + seg.l_min), seg.length + seg.l_max)
+            _chamber_lag(a)
         if plant == "pressure":
             for name, sign in ((f"seg{i}_spine", -1.0), (f"seg{i}_axial", 1.0)):
                 a = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_TENDON)
                 a.gainprm[0] = sign * areas[i - 1]
                 a.ctrlrange = (0.0, 3.0 * pmax)
+                _chamber_lag(a)
+
+
+def _chamber_lag(actuator) -> None:
+    """First-order lag ctrl -> act (chamber filling): a step command must not hit the rod at once."""
+    actuator.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+    actuator.dynprm[0] = CHAMBER_TAU
 
 
 def _scene_objects(spec, scene, total: float) -> None:

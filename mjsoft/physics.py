@@ -73,23 +73,23 @@ def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
 def joint_configuration(arm, q, n_links: int):
     """PRB joint values that lay the rod's discs on the modal arcs of q.
 
-    Every joint of segment i turns by the arc's zero-twist rotation over ds, R = exp(hat((−v, u, 0)/N)),
-    written exactly as Rx(a)·Ry(b)·Rz(c); the slide makes the disc spacing the arc's chord
-    (s/N)·sinc(β/2), β = φ/N. Returns (a, b, c, e), each (n_segments,) (rad, rad, rad, m).
+    Every ball joint of segment i turns by the arc's zero-twist rotation over ds,
+    exp(hat((−v, u, 0)/N)); the slide makes the disc spacing the arc's chord (s/N)·sinc(β/2), β = φ/N.
+    Returns (quat (n_segments, 4) as w, x, y, z; e (n_segments,), m).
     """
     u, v, s = segment_curvatures(arm, q)
     un, vn = u / n_links, v / n_links
     beta = np.hypot(un, vn)
-    S = _sinc(beta)
-    C = 0.5 * _sinc(beta / 2) ** 2
-    # R = I + S W + C W², W = [[0, 0, un], [0, 0, vn], [-un, -vn, 0]]
-    r00, r01, r02 = 1.0 - C * un * un, -C * un * vn, S * un
-    r12, r22 = S * vn, 1.0 - C * beta * beta
-    b = np.arcsin(np.clip(r02, -1.0, 1.0))
-    a = np.arctan2(-r12, r22)
-    c = np.arctan2(-r01, r00)
-    e = s / n_links * _sinc(beta / 2) / np.cos(beta / 2) - arm.L0 / n_links
-    return a, b, c, e
+    h = 0.5 * _sinc(beta / 2)                   # sin(β/2)/β
+    quat = np.stack([np.cos(beta / 2), -vn * h, un * h, np.zeros_like(un)], axis=1)
+    # Disc k -> k+1 is (0, 0, a) + R (0, 0, b) with a = ds/2 - c + e, b = ds/2 + c: pick e so that its
+    # length is the arc's chord.
+    chord = s / n_links * _sinc(beta / 2)
+    c = np.array([model_lib.joint_offset(seg, n_links) for seg in arm.segments])
+    half = arm.L0 / (2 * n_links)
+    b = half + c
+    a = -b * np.cos(beta) + np.sqrt(np.maximum(chord**2 - (b * np.sin(beta)) ** 2, 0.0))
+    return quat, a - (half - c)
 
 
 class SoftArmPhysics(dm_mujoco.Physics):
@@ -136,6 +136,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._status = "ok"
         self._command = self._rest_command()
         self._apply(self._command)
+        self._settle_actuators()
         self._stale = True
         self._ready = True
 
@@ -146,14 +147,16 @@ class SoftArmPhysics(dm_mujoco.Physics):
         jq = lambda name: m.joint(name).qposadr[0]  # noqa: E731
         seg = range(1, arm.n_segments + 1)
         self._q_ax = np.array([[jq(f"seg{i}_link{k}_ax") for k in range(1, n + 1)] for i in seg])
-        self._q_bx = np.array([[jq(f"seg{i}_link{k}_bx") for k in range(1, n + 1)] for i in seg])
-        self._q_by = np.array([[jq(f"seg{i}_link{k}_by") for k in range(1, n + 1)] for i in seg])
-        self._q_tw = np.array([[jq(f"seg{i}_link{k}_tw") for k in range(1, n + 1)] for i in seg])
+        ball = np.array([[jq(f"seg{i}_link{k}_bend") for k in range(1, n + 1)] for i in seg])
+        self._q_ball = ball[:, :, None] + np.arange(4)       # (n_segments, N, 4) quaternion addresses
         self._q_base = np.array([jq("base_x"), jq("base_y")]) if arm.planar else None
         self._ten_ch = np.array([m.tendon(f"seg{i}_ch{j}").id for i in seg for j in (1, 2, 3)])
         act = lambda name: m.actuator(name).id  # noqa: E731
         self._act_ch = np.array([act(f"seg{i}_ch{j}") for i in seg for j in (1, 2, 3)])
         self._act_base = np.array([act("base_x"), act("base_y")]) if arm.planar else None
+        lagged = [i for i in range(m.nu) if m.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_NONE]
+        self._lag_act = np.array(lagged, dtype=int)
+        self._lag_adr = np.array([m.actuator_actadr[i] for i in lagged], dtype=int)
         if self.plant == "pressure":
             self._act_spine = np.array([act(f"seg{i}_spine") for i in seg])
             self._act_axial = np.array([act(f"seg{i}_axial") for i in seg])
@@ -243,19 +246,23 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._set_qpos(self._d.qpos, q, base)
 
     def _set_qpos(self, qpos, q, base) -> None:
-        a, b, c, e = joint_configuration(self.arm, q, self.links_per_segment)
+        quat, e = joint_configuration(self.arm, q, self.links_per_segment)
         qpos[self._q_ax] = e[:, None]
-        qpos[self._q_bx] = a[:, None]
-        qpos[self._q_by] = b[:, None]
-        qpos[self._q_tw] = c[:, None]
+        qpos[self._q_ball] = quat[:, None, :]
         if base is not None:
             qpos[self._q_base] = base
+
+    def _settle_actuators(self) -> None:
+        """Chamber lag states = their commands: the rod starts in equilibrium with its command."""
+        d = self._d
+        d.act[self._lag_adr] = d.ctrl[self._lag_act]
 
     def reset(self, keyframe_id=None):
         super().reset(keyframe_id)
         self._status = "ok"
         self._command = self._rest_command()
         self._apply(self._command)
+        self._settle_actuators()
         self._stale = True
 
     def reset_to(self, q) -> None:
@@ -275,6 +282,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._set_qpos(d.qpos, ql, base)
         d.qvel[:] = 0.0
         self._apply(self._command)
+        self._settle_actuators()
         mujoco.mj_forward(self._m, d)
         self._stale = False
 
