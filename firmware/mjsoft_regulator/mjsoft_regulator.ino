@@ -10,9 +10,11 @@
  *
  * Safety: boots vented (all commands 0 V); vents and latches WATCHDOG when ARMED and no valid
  * frame arrives for 250 ms; refuses (vents, latches LIMIT) any setpoint above P_MAX_PA; honours VENT
- * always. Set P_MAX_PA to the arm's actuation.pressure_max (models/<arm>.toml): the host refuses to
+ * always; the AVR hardware watchdog resets a hung board (which then boots vented). Set P_MAX_PA to the arm's actuation.pressure_max (models/<arm>.toml): the host refuses to
  * arm a board whose ceiling differs. Hardware vent valves, if fitted, should open on 0 V.
  */
+#include <avr/wdt.h>
+
 #include "mjsoft_protocol.h"
 
 #define N_CHANNELS 6
@@ -54,6 +56,9 @@ void setup() {
   core.output = set_outputs;
   core.measure = measure;
   mj_boot(&core, millis());
+  /* Hardware watchdog: if this firmware ever hangs, the MCU resets and boots vented. (Optiboot,
+   * as on the Uno, handles a watchdog reset; some old Nano bootloaders loop: update them.) */
+  wdt_enable(WDTO_250MS);
 }
 
 void loop() {
@@ -76,4 +81,5 @@ void loop() {
     }
   }
   mj_tick(&core, millis());
+  wdt_reset();
 }
