@@ -64,7 +64,7 @@ def sense(points: np.ndarray, obstacles, cutoff: float) -> tuple[np.ndarray, np.
 
 
 def run(policy, goal, obstacles=(), steps: int = 3000, q0=None, base0=None, cutoff: float | None = None,
-        goal_tol: float = 0.005) -> dict:
+        goal_tol: float = 0.005, sense_body: bool = True) -> dict:
     """Close the loop for ``steps`` control steps and report.
 
     Args:
@@ -72,6 +72,7 @@ def run(policy, goal, obstacles=(), steps: int = 3000, q0=None, base0=None, cuto
         obstacles: sequence of :class:`Box`.  q0: initial chambers (default l_min, the arm's start).
         base0: initial planar-base position (default 0).  cutoff: sensing range (default r_l2).
         goal_tol: tip error counted as "reached", m.
+        sense_body: False blinds the body points (only the tip senses): the whole-body term is off.
     Returns:
         dict with tip (steps+1, 3), error (steps+1,), clearance (steps+1,) (smallest distance of
         tip and active points to any obstacle), reached (bool), first_reached (step or None),
@@ -95,6 +96,8 @@ def run(policy, goal, obstacles=(), steps: int = 3000, q0=None, base0=None, cuto
     first = None
     for i in range(steps):
         s, valid, dist = sense(pos, obstacles, cutoff)
+        if not sense_body:
+            valid[1:], s[1:] = 0.0, 0.0
         clear.append(dist.min() if len(obstacles) else math.inf)
         obs = {"tip_position": pos[0], "tip_velocity": v, "chamber_lengths": q,
                "base_position": base, "goal": goal, "body_points": pos[1:],
@@ -116,3 +119,55 @@ def run(policy, goal, obstacles=(), steps: int = 3000, q0=None, base0=None, cuto
     return {"tip": tips, "error": err, "clearance": np.array(clear), "reached": bool(err[-1] < goal_tol),
             "first_reached": first, "final_error": float(err[-1]), "min_clearance": float(np.min(clear)),
             "q": q}
+
+
+def scene_a() -> tuple[np.ndarray, list[Box]]:
+    """The paper's scene (a) for sim3 (Fig. 3): a plate between the straight start and the goal,
+    across the way to it, so that APF's attraction and repulsion cancel on its face.
+
+    Returns (goal (3,), [plate]): goal (0.2, 0, 0.40) m; a 0.2 x 0.2 m plate centred at
+    (0.1, 0, 0.44) m, its normal horizontal and 20 degrees off the x axis.
+    """
+    a = math.radians(20.0)
+    return np.array([0.2, 0.0, 0.40]), [plate([0.1, 0.0, 0.44], [math.cos(a), math.sin(a), 0.0], 0.2, 0.2)]
+
+
+def benchmark(policy, steps: int = 2000, scene=None) -> float:
+    """Mean wall time of one policy call in a closed loop of ``scene`` (default :func:`scene_a`), s.
+
+    Only the policy call is timed (not the plant or the sensing).
+    """
+    import time
+
+    goal, obstacles = scene_a() if scene is None else scene
+    total = [0.0]
+    call = policy.__call__
+
+    class Timed:
+        arm, dt, params, points = policy.arm, policy.dt, policy.params, policy.points
+
+        def reset(self):
+            policy.reset()
+
+        def __call__(self, obs):
+            t0 = time.perf_counter()
+            a = call(obs)
+            total[0] += time.perf_counter() - t0
+            return a
+
+    run(Timed(), goal, obstacles, steps=steps)
+    return total[0] / steps
+
+
+if __name__ == "__main__":      # python -m mjsoft.navigation.kinematic_sim: scene (a) and the step cost
+    from mjsoft.arm import load_arm
+    from mjsoft.navigation import APFPolicy, MFIPolicy
+
+    arm = load_arm("sim3")
+    goal, obstacles = scene_a()
+    for cls in (MFIPolicy, APFPolicy):
+        res = run(cls(arm), goal, obstacles, steps=3000)
+        us = benchmark(cls(arm), steps=3000) * 1e6
+        print(f"{cls.__name__}: reached {res['first_reached'] is not None} (step {res['first_reached']}), "
+              f"final error {res['final_error'] * 1000:.1f} mm, min clearance {res['min_clearance'] * 1000:.1f} mm, "
+              f"{us:.0f} us per controller step")

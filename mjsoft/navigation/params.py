@@ -36,6 +36,7 @@ class CommonParams:
     K_pz0_norm: float = 0.25      # s^-2, K_pz0 / (l_mid - l_min)^2 of the base rate z0
     K_Dz: float = 1.0             # s^-1, damping of the z rate
     z_max: float = 0.02           # m/s, saturation of each z_i (anti wind-up)
+    qdot_max: float = 0.02        # m/s, rate limit of every chamber (and base coordinate), part of the box
     mode: str = "auto"            # "full" (24), "tip_only" (q_dot = q_dot_t), "auto": tip_only if N < 3
     limits: str = "active_set"    # "active_set" (limit-aware, default) or "clip" (clip-only baseline)
 
@@ -131,7 +132,7 @@ class MFIParams(CommonParams):
     # Head-on rule for Eq. (7): |l_o| is kept at least head_on_sin (sine of the smallest approach angle).
     head_on_sin: float = 0.1      # -
     # Sec. IV: the tip's current of Eq. (7) is projected into the xy plane "up" (when its z component
-    # is positive, the paper), "always" or "never" (Eq. (8) only; Eq. (10) keeps the true current).
+    # is positive, the paper's rule), "always" or "never" (Eq. (8) only; Eq. (10) keeps the true current).
     tip_current_xy: str = "up"
 
     def _check(self) -> None:

@@ -167,8 +167,8 @@ class ReactivePolicy:
             z = self._z
 
         # Eqs. (22)-(24), limit-aware: q + q_dot dt stays inside [q_min, q_max].
-        lo = (self._q_lo - q) / dt
-        hi = (self._q_hi - q) / dt
+        lo = np.maximum((self._q_lo - q) / dt, -prm.qdot_max)
+        hi = np.minimum((self._q_hi - q) / dt, prm.qdot_max)
         qdot, rinfo = resolve(J_t, self._v_t, lo, hi, J_b=J_b, pdot_b=pdot_b, lam_b=lam_b, z=z,
                               damping=prm.damping, limits=prm.limits, tip_only=self.tip_only)
         if not np.all(np.isfinite(qdot)):

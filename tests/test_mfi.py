@@ -1,0 +1,145 @@
+"""The MFI policy: interface, state, modes, and pure-kinematic closed loops (the paper's scene (a))."""
+
+import collections
+
+import numpy as np
+import pytest
+
+from mjsoft import kinematics
+from mjsoft.arm import load_arm
+from mjsoft.errors import MjsoftError
+from mjsoft.navigation import MFIParams, MFIPolicy
+from mjsoft.navigation import kinematic_sim as ks
+
+SIM3 = load_arm("sim3")
+TimeStep = collections.namedtuple("TimeStep", "step_type reward discount observation")
+
+GOAL_A, SCENE_A = ks.scene_a()
+
+
+def observation(arm, q=None, goal=(0.2, 0.0, 0.3), base=(0.0, 0.0), sensed=None):
+    q = arm.q_min if q is None else np.asarray(q, float)
+    pol_pts = [(arm.n_segments, 1.0)] + kinematics.active_points(arm)
+    pos = kinematics.points_and_jacobians(arm, q, pol_pts, np.asarray(base) if arm.planar else None)[0]
+    m = len(pol_pts)
+    obs = {"tip_position": pos[0], "tip_velocity": np.zeros(3), "chamber_lengths": q,
+           "base_position": np.asarray(base, float), "goal": np.asarray(goal, float), "body_points": pos[1:],
+           "sensed_points": np.zeros((m, 3)), "sensed_valid": np.zeros(m)}
+    if sensed is not None:
+        for row, point in sensed.items():
+            obs["sensed_points"][row] = point
+            obs["sensed_valid"][row] = 1.0
+    return obs
+
+
+def test_action_shape_bounds_and_timestep():
+    pol = MFIPolicy(SIM3)
+    obs = observation(SIM3)
+    a = pol(obs)
+    assert a.shape == (SIM3.n_action,) and np.all(np.isfinite(a))
+    assert np.all(a >= SIM3.q_min) and np.all(a <= SIM3.q_max)
+    pol.reset()
+    b = pol(TimeStep(0, None, None, obs))
+    np.testing.assert_array_equal(a, b)                        # reset -> same first step
+    info = pol.last_info
+    for key in ("F_t", "F", "F_a", "F_gc", "F_v", "lambda_b", "active_index", "limits_bound",
+                "n_saturated", "tip_residual", "v_tip", "tip_only"):
+        assert key in info
+
+
+def test_state_integrates_from_own_command():
+    pol = MFIPolicy(SIM3)
+    obs = observation(SIM3)
+    a1 = pol(obs)
+    a2 = pol(obs)                                               # same measurement: keeps integrating
+    assert np.linalg.norm(a2 - SIM3.q_min) > np.linalg.norm(a1 - SIM3.q_min)
+    assert pol.last_info["limits_bound"]                        # sim3 starts on l_min
+
+
+def test_params_from_dict_and_errors():
+    pol = MFIPolicy(SIM3, params={"v_d": 0.01, "c": 0.045})
+    assert pol.params.v_d == 0.01 and pol.params.c == 0.045
+    with pytest.raises(MjsoftError) as e:
+        MFIPolicy(SIM3, params={"v_desired": 0.01})
+    assert e.value.key == "v_desired" and "unknown" in str(e.value)
+    with pytest.raises(MjsoftError) as e:
+        MFIParams.from_dict({"r_l1": 0.07})
+    assert e.value.key == "r_l1"
+    with pytest.raises(MjsoftError) as e:
+        MFIParams(mode="both")
+    assert e.value.key == "mode"
+    with pytest.raises(MjsoftError) as e:
+        MFIPolicy(SIM3, dt=0.0)
+    assert e.value.key == "dt"
+    obs = observation(SIM3)
+    del obs["goal"]
+    with pytest.raises(MjsoftError) as e:
+        MFIPolicy(SIM3)(obs)
+    assert e.value.key == "goal"
+    np.testing.assert_allclose(MFIParams(r_ref=(0, 0, -2)).r_ref, (0, 0, -1))
+
+
+def test_defaults_are_the_values_that_worked():
+    p = MFIParams()
+    assert (p.r_l2, p.r_l1, p.v_d, p.K_v, p.K_omega, p.r_ref, p.r_gl, p.K_P, p.K_D, p.c, p.r_l, p.c_perp,
+            p.r_b, p.damping, p.K_pz_norm, p.K_Dz, p.F_max, p.z_max) == (
+        0.06, 0.02, 0.02, 2.0, 1.0, (0.0, 0.0, -1.0), 0.03, 1.0, 2.0, 0.09, 0.05, 3e-6, 0.03, 0.02, 0.25,
+        1.0, 0.5, 0.02)
+
+
+def test_sensing_beyond_r_l2_is_ignored_and_active_point_chosen():
+    pol = MFIPolicy(SIM3)
+    obs = observation(SIM3)
+    bp = obs["body_points"]
+    far = {0: obs["tip_position"] + [0.07, 0, 0]}
+    pol(observation(SIM3, sensed=far))
+    assert pol.last_info["r_tip"] == np.inf and pol.last_info["active_index"] == -1
+    pol.reset()
+    near = {3: bp[2] + [0.04, 0, 0], 5: bp[4] + [0.015, 0, 0]}
+    pol(observation(SIM3, sensed=near))
+    assert pol.last_info["active_index"] == 4 and pol.last_info["lambda_b"] == 1.0
+
+
+def test_planar_base_and_tip_only_modes():
+    arm = SIM3.with_base("planar")
+    pol = MFIPolicy(arm)
+    a = pol(observation(arm, base=(0.05, -0.02)))
+    assert a.shape == (arm.n_action,) and abs(a[0] - 0.05) < 1e-3 and abs(a[1] + 0.02) < 1e-3
+    res = ks.run(MFIPolicy(arm), [0.25, 0.1, 0.48], steps=1600)     # base under the tip, arm extends
+    assert res["first_reached"] is not None
+    proto = load_arm("proto2")
+    pol = MFIPolicy(proto)
+    assert pol.tip_only                                        # N < 3: the paper's q_dot = q_dot_t
+    assert not MFIPolicy(proto, params={"mode": "full"}).tip_only
+    assert MFIPolicy(SIM3, params={"mode": "tip_only"}).tip_only
+    a = pol(observation(proto, goal=(0.03, 0.0, 0.08)))
+    assert a.shape == (6,) and np.all(a >= proto.q_min) and np.all(a <= proto.q_max)
+
+
+def test_limit_aware_vs_clip_only_from_l_min():
+    # sim3 starts with every chamber on l_min; the goal is below: clip-only never moves.
+    goal = [0.2, 0.0, 0.3]
+    aware = ks.run(MFIPolicy(SIM3), goal, steps=300)
+    clip = ks.run(MFIPolicy(SIM3, params={"limits": "clip"}), goal, steps=300)
+    assert np.linalg.norm(aware["tip"][-1] - aware["tip"][0]) > 0.004
+    assert np.linalg.norm(clip["tip"][-1] - clip["tip"][0]) < 1e-6
+
+
+def test_scene_a_mfi_reaches_goal_behind_plate():
+    res = ks.run(MFIPolicy(SIM3), GOAL_A, SCENE_A, steps=2400)
+    assert res["first_reached"] is not None and res["final_error"] < 0.005
+    assert res["min_clearance"] > 0.005
+    straight = np.linalg.norm(GOAL_A - res["tip"][0])
+    assert np.sum(np.linalg.norm(np.diff(res["tip"], axis=0), axis=1)) > 1.2 * straight   # went around
+
+
+def test_whole_body_term_keeps_body_off_a_plane():
+    # The S-shaped reach toward (0.1, 0, 0.25) swings the middle section to x ~ -0.08 m; a wall
+    # at x = -0.06 is hit unless the active points sense it.
+    goal = [0.1, 0.0, 0.25]
+    wall = ks.plate([-0.06, 0.0, 0.2], [1.0, 0.0, 0.0], 0.2, 0.2)
+    seen = ks.run(MFIPolicy(SIM3), goal, [wall], steps=2400)
+    blind = ks.run(MFIPolicy(SIM3), goal, [wall], steps=2400, sense_body=False)
+    assert blind["min_clearance"] < 0.002
+    assert seen["min_clearance"] > 0.015
+    assert seen["first_reached"] is not None
