@@ -137,7 +137,7 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
 
     Args:
         J_t (3, n), pdot_t (3,): tip Jacobian and commanded tip velocity.
-        lo, hi (n,): rate bounds, (q_min - q)/dt and (q_max - q)/dt (infinite for a mobile base).
+        lo, hi (n,): rate bounds, e.g. max((q_min - q)/dt, -qdot_max) and min((q_max - q)/dt, qdot_max).
         J_b (3, n), pdot_b (3,), lam_b: active-point task and its weight of Eq. (25), or None.
         z (n,): constraint-avoidance vector, or None.  damping: mu of :func:`dls_pinv`.
         limits: "active_set" (limit-aware) or "clip" (clip-only, the baseline that stalls on a bound).
@@ -145,74 +145,67 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
     Returns:
         (q_dot (n,), info) with info keys limits_bound (bool), n_saturated, lower_scale (the
         factor applied to the body and z terms), tip_residual |J_t q_dot - pdot_t|.
+
+    Limit-aware resolution (``limits="active_set"``), used only when the plain result leaves the box:
+    1. the tip task alone as the box problem :func:`box_dls` (exact; the unconstrained J_t^+ p_t
+       when that is feasible), which removes the saturated chambers and re-solves over the free ones;
+    2. the body and z terms of (22)-(23) over the chambers left free, in the exact null space of the
+       tip task restricted to them; chambers that already sit on a bound and that these terms push
+       further out are removed and the terms re-solved (at most three passes);
+    3. what still leaves the box scales the lower-priority terms down (never the tip term).
     """
     if tip_only:
         J_b, z = None, None
-    qt, low = task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping)
-    q = qt + low
-    n_sat, scale = 0, 1.0
-    feasible = bool(np.all(q >= lo) and np.all(q <= hi))
-    if not feasible:
+    has_low = (J_b is not None and lam_b > 0.0) or z is not None
+    qt = dls_pinv(J_t, damping) @ pdot_t
+    tip_ok = bool(np.all(qt >= lo) and np.all(qt <= hi))
+    n_sat, scale, bound = 0, 1.0, not tip_ok
+    if tip_ok and has_low:
+        qt, low = task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping)
+        q = qt + low
+        bound = not bool(np.all(q >= lo) and np.all(q <= hi))
+    else:
+        q = qt
+    if bound:
         if limits == "clip":
+            if has_low and not tip_ok:
+                q = np.add(*task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping))
             q = np.clip(q, lo, hi)
         else:
-            q, n_sat, scale = _resolve_limited(J_t, pdot_t, lo, hi, J_b, pdot_b, lam_b, z, damping, qt, low)
-    return q, {"limits_bound": not feasible, "n_saturated": n_sat, "lower_scale": scale,
+            sat = np.zeros(q.shape, bool)
+            if not tip_ok:
+                qt, sat = box_dls(J_t, pdot_t, lo, hi, damping)
+            q, n_sat, scale = _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low)
+    return q, {"limits_bound": bound, "n_saturated": n_sat, "lower_scale": scale,
                "tip_residual": float(np.linalg.norm(J_t @ q - pdot_t))}
 
 
+def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low):
+    """Steps 2-3 of :func:`resolve`: body and z terms over the free chambers, scaled into the box."""
+    n = qt.size
+    if not has_low:
+        return np.clip(qt, lo, hi), int(sat.sum()), 1.0
+    use = ~sat
+    pb = None if J_b is None else pdot_b - J_b @ qt
+    scale = 1.0
+    low = np.zeros(n)
+    for _ in range(3):
+        low = np.zeros(n)
+        if use.any():
+            _, low[use] = task_priority(J_t[:, use], np.zeros(3), None if J_b is None else J_b[:, use], pb,
+                                        lam_b, None if z is None else z[use], damping)
+        scale, blocked = _scale_limit(qt, low, lo, hi)
+        if scale >= 1.0 or not (blocked & use).any():
+            break
+        use &= ~blocked
+    q = np.clip(qt + scale * low, lo, hi)
+    return q, int((~use).sum()), scale
+
+
 def _scale_limit(qt, low, lo, hi):
-    """Largest s in [0, 1] with lo <= qt + s low <= hi (qt feasible), and a mask of the chambers that limit it."""
+    """Largest s in [0, 1] with lo <= qt + s low <= hi (qt feasible), and the mask of the chambers
+    that allow no motion at all (on a bound and pushed further out: ratio 0)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(low > 0, (hi - qt) / low, np.where(low < 0, (lo - qt) / low, np.inf))
-    j = int(np.argmin(ratio))
-    s = float(min(1.0, max(ratio[j], 0.0)))
-    # Every chamber already blocked (ratio ~ 0) is held at once: fewer re-solves on a bound.
-    block = (ratio <= 1e-9) if s <= 1e-9 else (np.arange(len(qt)) == j)
-    return s, block
-
-
-def _resolve_limited(J_t, pdot_t, lo, hi, J_b, pdot_b, lam_b, z, damping, qt, low):
-    """Saturation in the null space: each chamber that stops a task is fixed at its bound and the
-    tasks are re-solved over the free chambers (tip first, as a box-constrained problem; then the
-    body and z terms in its null space). Returns (q_dot, number of saturated chambers, scale of the
-    lower-priority terms in the last pass)."""
-    n = J_t.shape[1]
-    fixed = np.zeros(n, bool)
-    fixed_val = np.zeros(n)
-    has_low = J_b is not None or z is not None
-    tip_ok = bool(np.all(qt >= lo) and np.all(qt <= hi))
-    sat = np.zeros(n, bool)
-    best = None                  # the tip residual of the first pass: later passes must keep it
-    prev = None
-    for _ in range(n + 1):
-        if not tip_ok:
-            free = ~fixed
-            qt = fixed_val.copy()
-            sat = fixed.copy()
-            if free.any():
-                r = pdot_t - J_t[:, fixed] @ fixed_val[fixed]
-                qt[free], sat[free] = box_dls(J_t[:, free], r, lo[free], hi[free], damping)
-            if has_low:
-                low = np.zeros(n)
-                use = ~sat
-                if use.any():
-                    pb = None if J_b is None else pdot_b - J_b @ qt
-                    _, low[use] = task_priority(J_t[:, use], np.zeros(3), None if J_b is None else J_b[:, use],
-                                                pb, lam_b, None if z is None else z[use], damping)
-        res = float(np.linalg.norm(J_t @ qt - pdot_t))
-        if best is None:
-            best = res
-        elif res > best + 1e-9 + 1e-3 * float(np.linalg.norm(pdot_t)):
-            qt, low, sat, fixed, scale = prev          # holding that chamber would cost the tip: undo
-            break
-        scale, block = _scale_limit(qt, low, lo, hi)
-        if scale >= 1.0 or not has_low or fixed.all():
-            break
-        prev = (qt, low, sat, fixed.copy(), scale)
-        # The chambers that stop the lower-priority terms: hold them at the bound they reach, re-solve.
-        fixed |= block
-        fixed_val[block] = np.where(low[block] > 0, hi[block], lo[block])
-        tip_ok = False
-    q = np.clip(qt + scale * low, lo, hi)
-    return q, int((sat | fixed).sum()), scale
+    s = float(min(1.0, max(ratio.min(), 0.0)))
+    return s, ratio <= 1e-12
