@@ -59,7 +59,8 @@ import mujoco
 import numpy as np
 
 PLANTS = ("kinematic", "length", "pressure")
-DEFAULT_LINKS = 8          # links per segment: speed/accuracy trade-off measured in `mjsoft bench model`
+DEFAULT_LINKS = 5          # links per segment: 4/5/6/8 gave sim3 length p95 tip error 0.64/0.49/0.40/0.30 %
+                           # at 12/8.5/5.8/3.3k steps/s (`mjsoft bench model`): 5 keeps sim3 >= 10x real time
 DEFAULT_TIMESTEP = 0.002   # s, `discrete` integrator
 DAMPING_TIME = 0.1         # s, joint damping = DAMPING_TIME × stiffness: ~critical for the slowest modes
 KP_RATIO = 3000.0          # length servo gain / chamber stiffness of the tube (300: 0.17 mm servo sag)
@@ -68,6 +69,7 @@ BASE_RANGE = 1.0           # m, planar-base travel (±) on x and y
 BASE_MASS = 0.5            # kg
 BASE_KP = 4000.0           # N/m, base slide servos
 OBSTACLE_SOLREF = (-1.0e5, -300.0)   # direct stiffness/damping: light links must not sink in
+OBSTACLE_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 PSI = np.deg2rad([0.0, 120.0, 240.0])
 
 ARM_RGBA = (0.95, 0.62, 0.25, 1.0)
@@ -270,6 +272,11 @@ def _actuators(spec, arm, plant: str) -> None:
             else:
                 a.set_to_position(kp=KP_RATIO * k_ch[i - 1], dampratio=1.0)
                 a.ctrlrange = (0.5 * (seg.length + seg.l_min), seg.length + seg.l_max)
+                # An ideal length servo, but no stronger than the chamber at full pressure: an obstacle
+                # must stop it.
+                fmax = pmax * areas[i - 1]
+                a.forcerange = (-fmax, fmax)
+                a.forcelimited = True
             _chamber_lag(a)
         if plant == "pressure":
             for name, sign in ((f"seg{i}_spine", -1.0), (f"seg{i}_axial", 1.0)):
@@ -292,7 +299,8 @@ def _scene_objects(spec, scene, total: float) -> None:
         size = list(ob.size) + [0.0] * (3 - len(ob.size))
         g = spec.worldbody.add_geom(name=f"obstacle{k}", type=shapes[ob.shape], pos=ob.position,
                                     size=size, material="obstacle_mat", contype=_WORLD_BITS[0],
-                                    conaffinity=_WORLD_BITS[1], solref=OBSTACLE_SOLREF)
+                                    conaffinity=_WORLD_BITS[1], solref=OBSTACLE_SOLREF,
+                                    solimp=OBSTACLE_SOLIMP)
         g.alt.euler = ob.euler
     # Distance probe for mjsoft.sensing: a tiny invisible sphere that never collides; the sensor moves
     # its world pose to each query point and calls mj_geomDistance against every obstacle.

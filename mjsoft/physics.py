@@ -302,17 +302,20 @@ class SoftArmPhysics(dm_mujoco.Physics):
             mujoco.mj_kinematics(m, d)
             self._stale = "tendons"
             return
-        warn = d.warning
+        warn = d.warning.number          # live view of MuJoCo's warning counters
+        qpos, qvel = d.qpos, d.qvel
         for _ in range(int(nstep)):
-            np.copyto(self._good_qpos, d.qpos)
-            np.copyto(self._good_qvel, d.qvel)
+            np.copyto(self._good_qpos, qpos)
+            np.copyto(self._good_qvel, qvel)
             if m.na:
                 np.copyto(self._good_act, d.act)
             t0 = d.time
-            n_warn = sum(w.number for w in warn)
+            n_warn = warn.sum()
             mujoco.mj_step(m, d)
-            if (sum(w.number for w in warn) != n_warn or not np.isfinite(d.qpos).all()
-                    or not np.isfinite(d.qvel).all() or np.abs(d.qvel).max(initial=0.0) > QVEL_MAX):
+            # MuJoCo resets the data on a bad qpos/qvel/qacc (time goes back, a counter goes up); RK4-like
+            # blow-ups without a warning show as huge or non-finite velocities.
+            if (warn.sum() != n_warn or d.time <= t0 or not np.isfinite(qpos).all()
+                    or np.abs(qvel).max(initial=0.0) > QVEL_MAX):
                 self._diverge(t0)
                 return
         self._stale = True
