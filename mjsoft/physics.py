@@ -137,6 +137,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._command = self._rest_command()
         self._apply(self._command)
         self._settle_actuators()
+        self._mark_good()
         self._stale = True
         self._ready = True
 
@@ -183,6 +184,11 @@ class SoftArmPhysics(dm_mujoco.Physics):
             b = model_lib.BASE_RANGE
             lo, hi = np.concatenate([[-b, -b], lo]), np.concatenate([[b, b], hi])
         self._low, self._high = lo, hi
+
+    def _mark_good(self) -> None:
+        """A fresh start: the current state is the last good one; warnings so far are not ours."""
+        self._n_warn = int(self._d.warning.number.sum())
+        self._save_good()
 
     def _rest_command(self) -> np.ndarray:
         return np.zeros(self.arm.n_action)
@@ -263,6 +269,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._command = self._rest_command()
         self._apply(self._command)
         self._settle_actuators()
+        self._mark_good()
         self._stale = True
 
     def reset_to(self, q) -> None:
@@ -284,6 +291,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._apply(self._command)
         self._settle_actuators()
         mujoco.mj_forward(self._m, d)
+        self._mark_good()
         self._stale = False
 
     # --- stepping --------------------------------------------------------------------------------
@@ -303,30 +311,41 @@ class SoftArmPhysics(dm_mujoco.Physics):
             self._stale = "tendons"
             return
         warn = d.warning.number          # live view of MuJoCo's warning counters
-        qpos, qvel = d.qpos, d.qvel
+        if not self._healthy(warn):          # the state was broken from outside between steps
+            self._diverge()
+            return
         for _ in range(int(nstep)):
-            np.copyto(self._good_qpos, qpos)
-            np.copyto(self._good_qvel, qvel)
-            if m.na:
-                np.copyto(self._good_act, d.act)
             t0 = d.time
-            n_warn = warn.sum()
             mujoco.mj_step(m, d)
             # MuJoCo resets the data on a bad qpos/qvel/qacc (time goes back, a counter goes up); RK4-like
             # blow-ups without a warning show as huge or non-finite velocities.
-            if (warn.sum() != n_warn or d.time <= t0 or not np.isfinite(qpos).all()
-                    or np.abs(qvel).max(initial=0.0) > QVEL_MAX):
-                self._diverge(t0)
+            if d.time <= t0 or not self._healthy(warn):
+                self._diverge()
                 return
+            self._save_good()
         self._stale = True
 
-    def _diverge(self, t0) -> None:
+    def _healthy(self, warn) -> bool:
+        d = self._d
+        return (warn.sum() == self._n_warn and np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()
+                and np.abs(d.qvel).max(initial=0.0) <= QVEL_MAX)
+
+    def _save_good(self) -> None:
+        d = self._d
+        np.copyto(self._good_qpos, d.qpos)
+        np.copyto(self._good_qvel, d.qvel)
+        if self._m.na:
+            np.copyto(self._good_act, d.act)
+        self._good_time = d.time
+
+    def _diverge(self) -> None:
+        """Roll back to the last good step and freeze."""
         d = self._d
         np.copyto(d.qpos, self._good_qpos)
         np.copyto(d.qvel, self._good_qvel)
         if self._m.na:
             np.copyto(d.act, self._good_act)
-        d.time = t0
+        d.time = self._good_time
         d.qacc[:] = 0.0
         self._status = "diverged"
         mujoco.mj_kinematics(self._m, d)

@@ -1,0 +1,161 @@
+"""The MuJoCo model: every shipped arm compiles and steps cleanly in every plant; names; contacts."""
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from mjsoft import available_arms, load_arm
+from mjsoft.model import DEFAULT_LINKS, PLANTS, build_model, build_spec
+from mjsoft.physics import SoftArmPhysics
+from mjsoft.scene import Obstacle, Scene
+
+ARMS = available_arms()
+
+
+def _scene(arm):
+    L = arm.total_length
+    return Scene(obstacles=(Obstacle("sphere", (0.6 * L, 0.0, 0.5 * L), (0.03,)),
+                            Obstacle("box", (-0.6 * L, 0.2 * L, 0.4 * L), (0.02, 0.05, 0.1), (0.0, 0.0, 0.3))),
+                 goal=(0.2 * L, 0.1 * L, 0.8 * L))
+
+
+@pytest.mark.parametrize("base", ["fixed", "planar"])
+@pytest.mark.parametrize("plant", PLANTS)
+@pytest.mark.parametrize("name", ARMS)
+def test_steps_one_second_without_warnings(name, plant, base):
+    arm = load_arm(name).with_base(base)
+    ph = SoftArmPhysics.build(arm, _scene(arm), plant=plant)
+    rng = np.random.default_rng(0)
+    lo, hi = ph.control_limits()
+    if base == "planar":     # keep the base near the origin (the obstacles are not the point here)
+        lo[:2], hi[:2] = -0.05, 0.05
+    n = max(1, round(0.05 / ph.timestep()))
+    while ph.data.time < 1.0 - 1e-9:
+        ph.set_command(rng.uniform(lo, hi))
+        ph.step(n)
+    assert ph.status == "ok"
+    assert ph.data.ptr.warning.number.sum() == 0
+    assert np.isfinite(ph.data.qpos).all() and np.isfinite(ph.tip_position()).all()
+
+
+@pytest.mark.parametrize("name", ARMS)
+def test_names_follow_the_scheme(name):
+    arm = load_arm(name).with_base("planar")
+    scene = _scene(arm)
+    m = build_model(arm, scene, plant="pressure")
+    n = DEFAULT_LINKS
+    for i in range(1, arm.n_segments + 1):
+        for k in range(1, n + 1):
+            m.body(f"seg{i}_link{k}")
+            m.geom(f"seg{i}_link{k}")
+            m.joint(f"seg{i}_link{k}_bend")
+            m.joint(f"seg{i}_link{k}_ax")
+        for k in range(0, n + 1):
+            m.site(f"seg{i}_disc{k}")
+            for j in (1, 2, 3):
+                m.site(f"seg{i}_disc{k}_ch{j}")
+        for j in (1, 2, 3):
+            m.tendon(f"seg{i}_ch{j}")
+            m.actuator(f"seg{i}_ch{j}")
+        m.tendon(f"seg{i}_spine")
+        m.tendon(f"seg{i}_axial")
+    for name_ in ("base_x", "base_y"):
+        m.joint(name_)
+        m.actuator(name_)
+    m.site("tip")
+    m.site("goal")
+    m.geom("floor")
+    m.geom("base_geom")
+    for k in range(len(scene.obstacles)):
+        m.geom(f"obstacle{k}")
+    for cam in ("front", "side", "top"):
+        m.camera(cam)
+    # Every element of these kinds carries a name (the world body aside).
+    for kind, count in (("body", m.nbody), ("joint", m.njnt), ("geom", m.ngeom), ("site", m.nsite),
+                        ("tendon", m.ntendon), ("actuator", m.nu), ("camera", m.ncam)):
+        names = [getattr(m, kind)(i).name for i in range(1 if kind == "body" else 0, count)]
+        assert all(names), kind
+        assert len(set(names)) == len(names), kind
+    assert m.vis.global_.offwidth >= 1280 and m.vis.global_.offheight >= 720
+
+
+def test_chamber_sites_at_0_120_240_on_radius_r():
+    arm = load_arm("sim3")
+    m = build_model(arm)
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    r = arm.segments[0].actuator_radius
+    for j, ang in zip((1, 2, 3), (0.0, 120.0, 240.0)):
+        p = d.site(f"seg1_disc2_ch{j}").xpos - d.site("seg1_disc2").xpos
+        np.testing.assert_allclose(p[:2], r * np.array([np.cos(np.radians(ang)), np.sin(np.radians(ang))]),
+                                   atol=1e-12)
+    np.testing.assert_allclose(d.site("tip").xpos, [0, 0, arm.total_length], atol=1e-12)
+    np.testing.assert_allclose(m.tendon_length0[m.tendon("seg2_ch3").id], arm.segments[1].length, rtol=1e-12)
+
+
+def test_collision_filter_obstacles_touch_links_only():
+    arm = load_arm("proto2")
+    m = build_model(arm, _scene(arm))
+    links = {m.geom(f"seg{i}_link{k}").id for i in (1, 2) for k in range(1, DEFAULT_LINKS + 1)}
+
+    def collides(a, b):
+        return bool(m.geom_contype[a] & m.geom_conaffinity[b]) or bool(m.geom_contype[b] & m.geom_conaffinity[a])
+
+    obstacles = [m.geom("obstacle0").id, m.geom("obstacle1").id]
+    base = m.geom("base_geom").id
+    assert m.geom_contype[base] == 0 and m.geom_conaffinity[base] == 0
+    for o in obstacles:
+        assert all(collides(g, o) for g in links)
+        assert not collides(base, o)
+        np.testing.assert_allclose(m.geom_solref[o], [-1e5, -300])
+    assert not collides(obstacles[0], obstacles[1])
+    assert not any(collides(a, b) for a in links for b in links)
+    # The standing arm touches nothing, the floor included.
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    assert d.ncon == 0
+
+
+def test_spec_options_and_links():
+    arm = load_arm("sim3")
+    spec = build_spec(arm, links_per_segment=3, plant="length", gravity=False, timestep=0.001)
+    m = spec.compile()
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_DISCRETE
+    assert m.opt.timestep == 0.001
+    np.testing.assert_allclose(m.opt.gravity, 0.0)
+    assert m.nbody == 1 + 3 * 3
+    with pytest.raises(ValueError):
+        build_spec(arm, plant="teleport")
+    with pytest.raises(ValueError):
+        build_spec(arm, links_per_segment=1)
+
+
+def test_mass_from_density_and_tube_area():
+    arm = load_arm("sim3")
+    m = build_model(arm)
+    seg = arm.segments[0]
+    area = seg.wall_area - 3 * arm.actuation.chambers_per_actuator * seg.chamber_area
+    # The first half link of segment 1 belongs to the (massless, fixed) world.
+    expected = arm.material.density * area * (arm.total_length - 0.5 * seg.length / DEFAULT_LINKS
+                                              + 0.5 * seg.l_mid / DEFAULT_LINKS)
+    assert m.body_mass[1:].sum() == pytest.approx(expected, rel=1e-9)
+
+
+def test_straight_sim3_stands_under_gravity():
+    """0.45 m at E = 5 MPa must stand: a tiny nudge decays instead of toppling."""
+    arm = load_arm("sim3")
+    ph = SoftArmPhysics.build(arm, plant="pressure", gravity=True)
+    ph.data.qvel[ph.model.jnt_dofadr[ph.model.joint("seg1_link1_bend").id]] = 0.2
+    ph.step(int(2.0 / ph.timestep()))
+    assert ph.status == "ok"
+    assert ph.tip_position()[2] > 0.99 * arm.total_length
+    assert np.linalg.norm(ph.tip_position()[:2]) < 2e-3
+
+
+def test_single_segment_arm_builds():
+    arm = load_arm("proto2")
+    one = dataclasses.replace(arm, segments=arm.segments[:1])
+    m = build_model(one, plant="length")
+    assert m.ntendon == 5 and m.nu == 3

@@ -1,0 +1,215 @@
+"""SoftArmPhysics: plants against the modal kinematics, read-outs, sim health, dm_control, beam theory."""
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+from dm_control.rl import control
+
+from mjsoft import kinematics, load_arm
+from mjsoft.physics import SoftArmPhysics, lengths_from_tendons, tendon_targets
+from mjsoft.pressure_map import calibrated_map, get_map, paper_map, segment_compliance
+from mjsoft.scene import Obstacle, Scene
+from mjsoft.validate import settle
+
+
+@pytest.fixture(scope="module")
+def sim3_kinematic():
+    return SoftArmPhysics.build(load_arm("sim3"), plant="kinematic")
+
+
+@pytest.mark.parametrize("name", ["sim3", "proto2"])
+def test_kinematic_plant_matches_kinematics(name):
+    arm = load_arm(name)
+    ph = SoftArmPhysics.build(arm, plant="kinematic", links_per_segment=8)
+    rng = np.random.default_rng(1)
+    pts = kinematics.active_points(arm, 3) + [(arm.n_segments, 1.0)]
+    for _ in range(20):
+        q = rng.uniform(arm.q_min, arm.q_max)
+        ph.set_command(q)
+        t0 = ph.data.time
+        ph.step(3)
+        assert ph.data.time == pytest.approx(t0 + 3 * ph.timestep())
+        ref = kinematics.points_and_jacobians(arm, q, pts)[0]
+        err = np.linalg.norm(ph.body_points(pts) - ref, axis=1)
+        # Rod discretisation: 8 links per segment, bends up to 3.3 rad per segment.
+        assert err.max() < 0.006 * arm.total_length
+        np.testing.assert_allclose(ph.tip_position(), ref[-1], atol=0.006 * arm.total_length)
+        np.testing.assert_allclose(ph.chamber_lengths(), q, atol=0.03 * arm.segments[0].l_max)
+        assert ph.data.ptr.warning.number.sum() == 0
+
+
+def test_kinematic_plant_is_exact_on_planar_bends():
+    arm = load_arm("sim3")
+    ph = SoftArmPhysics.build(arm, plant="kinematic", links_per_segment=10)
+    for q in (np.tile([0.0, 0.03, 0.03], 3), np.tile([0.02, 0.02, 0.02], 3)):
+        ph.set_command(q)
+        ph.step()
+        assert np.linalg.norm(ph.tip_position() - kinematics.tip_transform(arm, q)[:3, 3]) < 2e-3
+
+
+def test_tendon_target_inverse():
+    arm = load_arm("sim3")
+    q = np.random.default_rng(0).uniform(arm.q_min, arm.q_max)
+    for n in (3, 5, 10):
+        np.testing.assert_allclose(lengths_from_tendons(arm, tendon_targets(arm, q, n), n), q, atol=1e-12)
+
+
+def test_reset_to_and_readouts(sim3_kinematic):
+    ph = sim3_kinematic
+    arm = ph.arm
+    q = np.full(arm.n_chambers, 0.01)
+    ph.reset_to(q)
+    np.testing.assert_allclose(ph.command(), q)
+    assert ph.tip_position() == pytest.approx([0, 0, arm.total_length + 0.03], abs=1e-9)
+    np.testing.assert_allclose(ph.tip_velocity(), 0.0)
+    np.testing.assert_allclose(ph.base_position(), 0.0)
+    np.testing.assert_allclose(ph.backbone_point(2, 0.5), [0, 0, 0.16 + 0.08], atol=1e-9)
+    assert ph.body_points([(1, 0.0), (3, 1.0)]).shape == (2, 3)
+    assert len(ph.link_geom_ids()) == 3 * ph.links_per_segment
+    lo, hi = ph.control_limits()
+    np.testing.assert_allclose(lo, arm.q_min)
+    np.testing.assert_allclose(hi, arm.q_max)
+    with pytest.raises(ValueError):
+        ph.backbone_point(4, 0.5)
+
+
+def test_bad_actions_are_rejected_and_clipped(sim3_kinematic):
+    ph = sim3_kinematic
+    n = ph.arm.n_action
+    for bad in (np.full(n, np.nan), np.full(n, np.inf), np.zeros(n + 1)):
+        with pytest.raises(ValueError):
+            ph.set_command(bad)
+    ph.set_command(np.full(n, 1.0))
+    np.testing.assert_allclose(ph.command(), ph.arm.q_max)
+
+
+def test_divergence_freezes_with_a_status():
+    arm = load_arm("proto2")
+    ph = SoftArmPhysics.build(arm, plant="length")
+    ph.set_command(np.full(arm.n_chambers, 0.005))
+    ph.step(10)
+    good = ph.data.qpos.copy()
+    t = ph.data.time
+    ph.data.qvel[3] = np.nan            # what a blow-up looks like from inside
+    ph.step(5)
+    assert ph.status == "diverged"
+    assert np.isfinite(ph.data.qpos).all() and np.isfinite(ph.data.qvel).all()
+    np.testing.assert_allclose(ph.data.qpos, good)
+    assert ph.data.time == t
+    ph.set_command(np.zeros(arm.n_chambers))   # ignored
+    np.testing.assert_allclose(ph.command(), 0.005)
+    ph.step(5)
+    assert ph.data.time == t and np.isfinite(ph.tip_position()).all()
+    ph.reset()
+    assert ph.status == "ok"
+
+
+def test_contacts_and_clearance_in_kinematic_mode():
+    arm = load_arm("sim3")
+    scene = Scene(obstacles=(Obstacle("sphere", (0.0, 0.0, 0.3), (0.02,)),
+                             Obstacle("box", (0.3, 0.0, 0.2), (0.02, 0.02, 0.02))))
+    ph = SoftArmPhysics.build(arm, scene, plant="kinematic")
+    ph.set_command(np.zeros(arm.n_chambers))
+    ph.step()
+    assert ph.arm_obstacle_contacts() >= 1            # the sphere sits on the straight backbone
+    assert ph.min_clearance() < 0
+    np.testing.assert_array_equal(ph.obstacle_geom_ids(), [ph.model.name2id("obstacle0", "geom"),
+                                                           ph.model.name2id("obstacle1", "geom")])
+    clear = SoftArmPhysics.build(arm, Scene(obstacles=scene.obstacles[1:]), plant="kinematic")
+    clear.step()
+    assert clear.arm_obstacle_contacts() == 0
+    assert clear.min_clearance() == pytest.approx(0.3 - 0.02 - arm.segments[0].outer_diameter / 2, abs=1e-6)
+
+
+def test_planar_base_moves():
+    arm = load_arm("proto2").with_base("planar")
+    for plant in ("kinematic", "length"):
+        ph = SoftArmPhysics.build(arm, plant=plant)
+        a = np.zeros(arm.n_action)
+        a[:2] = (0.05, -0.02)
+        ph.set_command(a)
+        ph.step(int(0.5 / ph.timestep()))
+        np.testing.assert_allclose(ph.base_position(), (0.05, -0.02), atol=5e-4)
+        np.testing.assert_allclose(ph.tip_position()[:2], (0.05, -0.02), atol=1e-3)
+
+
+def test_cantilever_sag_matches_euler_bernoulli():
+    """One straight segment, gravity across it: tip deflection w L^4 / (8 E I) within 5 %."""
+    arm = load_arm("sim3")
+    one = dataclasses.replace(arm, segments=arm.segments[:1])
+    ph = SoftArmPhysics.build(one, Scene(floor=False), plant="pressure", gravity=False, links_per_segment=10)
+    ph.model.opt.gravity[:] = (-9.81, 0.0, 0.0)
+    assert settle(ph)[0]
+    seg = one.segments[0]
+    mass_per_length = ph.model.body_mass[1:].sum() / (seg.length + 0.5 * seg.l_mid / 10 - 0.5 * seg.length / 10)
+    expected = mass_per_length * 9.81 * seg.length**4 / (8 * one.material.young_modulus * seg.second_moment)
+    assert -ph.tip_position()[0] == pytest.approx(expected, rel=0.05)
+
+
+def test_works_inside_a_dm_control_environment():
+    class Hold(control.Task):
+        def __init__(self, q):
+            super().__init__()
+            self.q = q
+
+        def initialize_episode(self, physics):
+            physics.reset_to(np.zeros(physics.arm.n_chambers))
+
+        def before_step(self, action, physics):
+            physics.set_command(action)
+
+        def action_spec(self, physics):
+            from dm_env import specs
+            lo, hi = physics.control_limits()
+            return specs.BoundedArray(lo.shape, float, lo, hi)
+
+        def get_observation(self, physics):
+            return {"tip": physics.tip_position(), "l": physics.chamber_lengths()}
+
+        def get_reward(self, physics):
+            return 0.0
+
+    arm = load_arm("proto2")
+    ph = SoftArmPhysics.build(arm, plant="pressure")
+    env = control.Environment(ph, Hold(None), n_sub_steps=10, time_limit=0.4)
+    ts = env.reset()
+    q = np.array([0.0, 0.01, 0.01, 0.0, 0.0, 0.0])
+    while not ts.last():
+        ts = env.step(q)
+    assert np.isfinite(ts.observation["tip"]).all()
+    assert ts.observation["tip"][0] > 0.005            # chambers 2 and 3 long: bends toward +x
+    assert ph.copy().plant == "pressure"
+
+
+def test_pressure_maps():
+    for name in ("sim3", "proto2"):
+        arm = load_arm(name)
+        paper, cal = paper_map(arm), calibrated_map(arm)
+        q = np.random.default_rng(0).uniform(arm.q_min, arm.q_max)
+        np.testing.assert_allclose(paper.pressure(q), kinematics.pressure_from_length(arm, q))
+        np.testing.assert_allclose(paper.length(paper.pressure(q)), q)
+        np.testing.assert_allclose(cal.length(cal.pressure(q)), q, atol=1e-15)
+        C = segment_compliance(arm)
+        for i in range(arm.n_segments):
+            np.testing.assert_allclose(np.linalg.inv(C[i]), cal.matrix[3 * i:3 * i + 3, 3 * i:3 * i + 3],
+                                       rtol=1e-10)
+        # Pure extension: three chambers share one wall, a third of the paper's pressure.
+        np.testing.assert_allclose(cal.pressure(np.full(arm.n_chambers, 0.01)),
+                                   paper.pressure(np.full(arm.n_chambers, 0.01)) / 3)
+        assert get_map(arm, "paper").name == "paper"
+        assert cal.gain.shape == cal.offset.shape == cal.coupling.shape == (arm.n_chambers,)
+    with pytest.raises(ValueError):
+        get_map(arm, "magic")
+
+
+def test_pressure_plant_follows_beam_theory():
+    """Calibrated map, pressure plant: the rod's chamber lengths come back to the command."""
+    arm = load_arm("proto2")
+    ph = SoftArmPhysics.build(arm, Scene(floor=False), plant="pressure", gravity=False)
+    q = np.array([0.002, 0.012, 0.008, 0.010, 0.0, 0.004])
+    ph.set_command(q)
+    assert settle(ph)[0]
+    np.testing.assert_allclose(ph.chamber_lengths(), q, atol=0.05 * arm.segments[0].l_max)
+    assert mujoco.mj_name2id(ph.model.ptr, mujoco.mjtObj.mjOBJ_ACTUATOR, "seg1_spine") >= 0
