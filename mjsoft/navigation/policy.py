@@ -73,6 +73,7 @@ class ReactivePolicy:
         self._active = -1
         self._z = np.zeros(self.n)
         self._qdot = np.zeros(self.n)
+        self._warm = None              # working set of the last box problem (warm start)
         self.last_info: dict = {}
 
     @property
@@ -170,7 +171,22 @@ class ReactivePolicy:
         lo = np.maximum((self._q_lo - q) / dt, -prm.qdot_max)
         hi = np.minimum((self._q_hi - q) / dt, prm.qdot_max)
         qdot, rinfo = resolve(J_t, self._v_t, lo, hi, J_b=J_b, pdot_b=pdot_b, lam_b=lam_b, z=z,
-                              damping=prm.damping, limits=prm.limits, tip_only=self.tip_only)
+                              damping=prm.damping, limits=prm.limits, tip_only=self.tip_only, warm=self._warm)
+        self._warm = rinfo.pop("warm")
+        guard = 0.0
+        if k >= 0 and prm.K_guard > 0.0 and r_body < prm.r_guard_on:
+            # Body guard (not in the paper): the tip task can drag the active point into an edge that
+            # the null space cannot avoid. Then the smallest change of the rates that keeps the
+            # point's approach below K_guard (r - r_guard) takes priority (the tip gives way along
+            # that one direction only), clipped back into the box.
+            n_o = (sensed[1 + k] - body[k]) / max(r_body, 1e-9)
+            g = J_b.T @ n_o
+            excess = float(g @ qdot) - prm.K_guard * max(r_body - prm.r_guard, 0.0)
+            gg = float(g @ g)
+            if excess > 0.0 and gg > 0.0:
+                qdot = np.clip(qdot - (excess / gg) * g, lo, hi)
+                guard = excess
+        rinfo["guard"] = guard
         if not np.all(np.isfinite(qdot)):
             qdot = np.zeros(self.n)
             rinfo["non_finite"] = True

@@ -54,7 +54,7 @@ def _svd_terms(J: np.ndarray, damping: float) -> tuple[np.ndarray, np.ndarray]:
     return pinv, N
 
 
-def task_priority(J_t, pdot_t, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping=0.02):
+def task_priority(J_t, pdot_t, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping=0.02, _tip_terms=None):
     """Eqs. (22)-(24) with the smooth blending of Eq. (25), unconstrained.
 
     q_dot = J_t^+ p_t + lam_b Jt~^+ (p_b - J_b J_t^+ p_t) + lam_b N_t (I - Jt~^+ Jt~) z + (1 - lam_b) N_t z,
@@ -65,7 +65,7 @@ def task_priority(J_t, pdot_t, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping
     """
     if (J_b is None or lam_b == 0.0) and z is None:
         return dls_pinv(J_t, damping) @ pdot_t, np.zeros(J_t.shape[1])
-    Jt_pinv, N_t = _svd_terms(J_t, damping)
+    Jt_pinv, N_t = _svd_terms(J_t, damping) if _tip_terms is None else _tip_terms
     qt = Jt_pinv @ pdot_t                                     # (22) q_dot_t
     low = np.zeros_like(qt)
     if J_b is not None and lam_b > 0.0:
@@ -80,20 +80,26 @@ def task_priority(J_t, pdot_t, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping
 
 
 def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, damping: float,
-            max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+            max_iter: int | None = None, warm: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """min |A x - b|^2 + mu^2 |x|^2 subject to lo <= x <= hi (primal active-set method).
 
     Starts from the feasible x = clip(0); each iteration re-solves the damped problem over the free
     columns with the saturated ones fixed at their bounds, steps to the first bound it meets, or
     releases the saturated column whose multiplier has the wrong sign. Strictly convex, so it ends
     at the optimum in finitely many steps (bounded by max_iter, default 4n + 4).
-    Args: A (k, n), b (k,), lo/hi (n,) with lo <= hi (infinite entries allowed).
+    Args: A (k, n), b (k,), lo/hi (n,) with lo <= hi (infinite entries allowed); warm: optional
+    (at_lo, at_hi) masks of a previous solution to start from (the same optimum, fewer iterations).
     Returns (x (n,), saturated (n,) bool: columns held at a bound).
     """
     k, n = A.shape
     x = np.clip(np.zeros(n), lo, hi)
-    at_lo = np.zeros(n, bool)
-    at_hi = np.zeros(n, bool)
+    if warm is None:
+        at_lo = np.zeros(n, bool)
+        at_hi = np.zeros(n, bool)
+    else:
+        at_lo = warm[0] & np.isfinite(lo)
+        at_hi = warm[1] & np.isfinite(hi) & ~at_lo
+        x[at_lo], x[at_hi] = lo[at_lo], hi[at_hi]
     tol = 1e-12 * (1.0 + float(np.abs(b).max(initial=0.0)))
     mu2 = damping * damping
     for _ in range(max_iter or 4 * n + 4):
@@ -132,7 +138,7 @@ def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, dampin
 
 
 def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping=0.02,
-            limits="active_set", tip_only=False):
+            limits="active_set", tip_only=False, warm=None):
     """Actuator rates for the task hierarchy of Eqs. (22)-(24) inside the rate box [lo, hi].
 
     Args:
@@ -142,26 +148,29 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
         z (n,): constraint-avoidance vector, or None.  damping: mu of :func:`dls_pinv`.
         limits: "active_set" (limit-aware) or "clip" (clip-only, the baseline that stalls on a bound).
         tip_only: q_dot = q_dot_t only (the paper's two-segment prototype).
+        warm: info["warm"] of the previous step (speeds the box problem up; same result).
     Returns:
         (q_dot (n,), info) with info keys limits_bound (bool), n_saturated, lower_scale (the
-        factor applied to the body and z terms), tip_residual |J_t q_dot - pdot_t|.
+        factor applied to the body and z terms), tip_residual |J_t q_dot - pdot_t|, warm.
 
     Limit-aware resolution (``limits="active_set"``), used only when the plain result leaves the box:
     1. the tip task alone as the box problem :func:`box_dls` (exact; the unconstrained J_t^+ p_t
        when that is feasible), which removes the saturated chambers and re-solves over the free ones;
     2. the body and z terms of (22)-(23) over the chambers left free, in the exact null space of the
-       tip task restricted to them; chambers that already sit on a bound and that these terms push
-       further out are removed and the terms re-solved (at most three passes);
+       tip task restricted to them; chambers on (or next to) a bound that these terms push further
+       out (they would allow less than a quarter of the terms) are removed and the terms re-solved;
     3. what still leaves the box scales the lower-priority terms down (never the tip term).
     """
     if tip_only:
         J_b, z = None, None
     has_low = (J_b is not None and lam_b > 0.0) or z is not None
-    qt = dls_pinv(J_t, damping) @ pdot_t
+    terms = _svd_terms(J_t, damping) if has_low else None
+    qt = (dls_pinv(J_t, damping) if terms is None else terms[0]) @ pdot_t
     tip_ok = bool(np.all(qt >= lo) and np.all(qt <= hi))
-    n_sat, scale, bound = 0, 1.0, not tip_ok
+    n_sat, scale, bound, ws = 0, 1.0, not tip_ok, None
+    low = None
     if tip_ok and has_low:
-        qt, low = task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping)
+        qt, low = task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping, _tip_terms=terms)
         q = qt + low
         bound = not bool(np.all(q >= lo) and np.all(q <= hi))
     else:
@@ -169,19 +178,23 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
     if bound:
         if limits == "clip":
             if has_low and not tip_ok:
-                q = np.add(*task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping))
+                q = np.add(*task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping, _tip_terms=terms))
             q = np.clip(q, lo, hi)
         else:
             sat = np.zeros(q.shape, bool)
             if not tip_ok:
-                qt, sat = box_dls(J_t, pdot_t, lo, hi, damping)
-            q, n_sat, scale = _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low)
+                qt, sat = box_dls(J_t, pdot_t, lo, hi, damping, warm=warm)
+                tol = 1e-12 * (1.0 + np.abs(qt))
+                ws = (sat & (qt <= lo + tol), sat & (qt >= hi - tol))
+            q, n_sat, scale = _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low,
+                                           low if tip_ok else None)
     return q, {"limits_bound": bound, "n_saturated": n_sat, "lower_scale": scale,
-               "tip_residual": float(np.linalg.norm(J_t @ q - pdot_t))}
+               "tip_residual": float(np.linalg.norm(J_t @ q - pdot_t)), "warm": ws}
 
 
-def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low):
-    """Steps 2-3 of :func:`resolve`: body and z terms over the free chambers, scaled into the box."""
+def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low, low_all=None):
+    """Steps 2-3 of :func:`resolve`: body and z terms over the free chambers, scaled into the box.
+    ``low_all``: the terms already computed over all chambers (when none is saturated)."""
     n = qt.size
     if not has_low:
         return np.clip(qt, lo, hi), int(sat.sum()), 1.0
@@ -189,9 +202,12 @@ def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low):
     pb = None if J_b is None else pdot_b - J_b @ qt
     scale = 1.0
     low = np.zeros(n)
-    for _ in range(3):
-        low = np.zeros(n)
-        if use.any():
+    for i in range(n):
+        if i == 0 and low_all is not None:
+            low = low_all
+        else:
+            low = np.zeros(n)
+        if low is not low_all and use.any():
             _, low[use] = task_priority(J_t[:, use], np.zeros(3), None if J_b is None else J_b[:, use], pb,
                                         lam_b, None if z is None else z[use], damping)
         scale, blocked = _scale_limit(qt, low, lo, hi)
@@ -202,10 +218,14 @@ def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low):
     return q, int((~use).sum()), scale
 
 
+_BLOCK_RATIO = 0.25   # a chamber that lets the lower terms act at less than this fraction is left out
+
+
 def _scale_limit(qt, low, lo, hi):
     """Largest s in [0, 1] with lo <= qt + s low <= hi (qt feasible), and the mask of the chambers
-    that allow no motion at all (on a bound and pushed further out: ratio 0)."""
+    that would cut s below 0.25 (on or next to a bound and pushed out): the next pass leaves them
+    where the tip task puts them."""
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(low > 0, (hi - qt) / low, np.where(low < 0, (lo - qt) / low, np.inf))
     s = float(min(1.0, max(ratio.min(), 0.0)))
-    return s, ratio <= 1e-12
+    return s, ratio < _BLOCK_RATIO
