@@ -272,11 +272,9 @@ def _actuators(spec, arm, plant: str) -> None:
             else:
                 a.set_to_position(kp=KP_RATIO * k_ch[i - 1], dampratio=1.0)
                 a.ctrlrange = (0.5 * (seg.length + seg.l_min), seg.length + seg.l_max)
-                # An ideal length servo, but no stronger than the chamber at full pressure: an obstacle
-                # must stop it.
-                fmax = pmax * areas[i - 1]
-                a.forcerange = (-fmax, fmax)
-                a.forcelimited = True
+                # No force limit: a saturated stiff servo loses the integrator's implicit treatment and
+                # chatters (measured on proto2). An ideal length chamber pushes through an obstacle
+                # (sim3 step into a wall: ~15 mm); the pressure plant is force-limited by nature.
             _chamber_lag(a)
         if plant == "pressure":
             for name, sign in ((f"seg{i}_spine", -1.0), (f"seg{i}_axial", 1.0)):
