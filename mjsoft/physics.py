@@ -36,6 +36,7 @@ from mjsoft.pressure_map import get_map
 _SQRT3 = math.sqrt(3.0)
 QVEL_MAX = 1.0e4     # |qvel| beyond this (m/s or rad/s) is a divergence even without a MuJoCo warning
 DISTMAX = 1.0        # m, search radius of mj_geomDistance in min_clearance()
+CORRECT_EVERY = 5    # steps between updates of the PRB correction (pressure plant); it varies slowly
 
 
 def _sinc(x):
@@ -150,6 +151,12 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._q_ax = np.array([[jq(f"seg{i}_link{k}_ax") for k in range(1, n + 1)] for i in seg])
         ball = np.array([[jq(f"seg{i}_link{k}_bend") for k in range(1, n + 1)] for i in seg])
         self._q_ball = ball[:, :, None] + np.arange(4)       # (n_segments, N, 4) quaternion addresses
+        self._ball_flat = self._q_ball.reshape(-1, 4)
+        self._ax_flat = self._q_ax.reshape(-1)
+        # Link length 2h between two joints, per joint (m), for the PRB correction.
+        self._two_h = np.repeat(arm.L0 / n, n)
+        self._correct = self.plant == "pressure"
+        self._step_count = 0
         self._q_base = np.array([jq("base_x"), jq("base_y")]) if arm.planar else None
         self._ten_ch = np.array([m.tendon(f"seg{i}_ch{j}").id for i in seg for j in (1, 2, 3)])
         act = lambda name: m.actuator(name).id  # noqa: E731
@@ -187,6 +194,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
 
     def _mark_good(self) -> None:
         """A fresh start: the current state is the last good one; warnings so far are not ours."""
+        self._step_count = 0
         self._n_warn = int(self._d.warning.number.sum())
         self._save_good()
 
@@ -316,6 +324,9 @@ class SoftArmPhysics(dm_mujoco.Physics):
             return
         for _ in range(int(nstep)):
             t0 = d.time
+            if self._correct and self._step_count % CORRECT_EVERY == 0:
+                self._prb_correction()
+            self._step_count += 1
             mujoco.mj_step(m, d)
             # MuJoCo resets the data on a bad qpos/qvel/qacc (time goes back, a counter goes up); RK4-like
             # blow-ups without a warning show as huge or non-finite velocities.
@@ -324,6 +335,33 @@ class SoftArmPhysics(dm_mujoco.Physics):
                 return
             self._save_good()
         self._stale = True
+
+    def _prb_correction(self) -> None:
+        """Rest shapes of the joints that make the discrete rod's statics those of the continuous tube.
+
+        Two O(β²) effects of rigid links with a joint between two discs, β the joint's bend: the chamber
+        tendons' moment about the joint is F·d·cos(β/2) instead of F·d, and the disc-to-disc distance is
+        the chord (2h + e)·cos(β/2) while the tube's backbone between the discs is an arc of the same
+        length. Each step, the ball's spring reference becomes w·(1 − cos(β/2)) (so k·β = F·d at rest)
+        and the slide's reference (2h + e)·(1 − cos(β/2)/sinc(β/2)) (the arc through the discs keeps the
+        tube's length); both from the current joint state, not from the command. Without them the
+        pressure plant of sim3 misses beam theory by 3.7 % of the arm length (p95) at 5 links.
+        """
+        m, d = self._m, self._d
+        quat = d.qpos[self._ball_flat]
+        vec = quat[:, 1:]
+        sin_half = np.linalg.norm(vec, axis=1)
+        beta = 2.0 * np.arctan2(sin_half, quat[:, 0])
+        half = 0.5 * beta
+        cos_half = np.cos(half)
+        # Reference rotation: same axis, angle β(1 − cos(β/2)).
+        ref_half = half * (1.0 - cos_half)
+        scale = np.where(sin_half > 1e-12, np.sin(ref_half) / np.maximum(sin_half, 1e-300), 0.0)
+        ref = m.qpos_spring
+        ref[self._ball_flat[:, 0]] = np.cos(ref_half)
+        ref[self._ball_flat[:, 1:]] = vec * scale[:, None]
+        e = d.qpos[self._ax_flat]
+        ref[self._ax_flat] = (self._two_h + e) * (1.0 - cos_half / _sinc(half))
 
     def _healthy(self, warn) -> bool:
         d = self._d

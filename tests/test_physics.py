@@ -208,8 +208,11 @@ def test_pressure_plant_follows_beam_theory():
     """Calibrated map, pressure plant: the rod's chamber lengths come back to the command."""
     arm = load_arm("proto2")
     ph = SoftArmPhysics.build(arm, Scene(floor=False), plant="pressure", gravity=False)
-    q = np.array([0.002, 0.012, 0.008, 0.010, 0.0, 0.004])
+    q = np.array([0.004, 0.012, 0.008, 0.010, 0.004, 0.006])
+    assert (calibrated_map(arm).pressure(q) > 0).all()        # reachable with pushing chambers
     ph.set_command(q)
     assert settle(ph)[0]
-    np.testing.assert_allclose(ph.chamber_lengths(), q, atol=0.05 * arm.segments[0].l_max)
+    np.testing.assert_allclose(ph.chamber_lengths(), q, atol=0.01 * arm.segments[0].l_max)
+    ref = kinematics.tip_transform(arm, q)[:3, 3]
+    assert np.linalg.norm(ph.tip_position() - ref) < 0.005 * arm.total_length
     assert mujoco.mj_name2id(ph.model.ptr, mujoco.mjtObj.mjOBJ_ACTUATOR, "seg1_spine") >= 0
