@@ -63,7 +63,7 @@ DEFAULT_LINKS = 5          # links per segment: 4/5/6/8 gave sim3 length p95 tip
                            # at 12/8.5/5.8/3.3k steps/s (`mjsoft bench model`): 5 keeps sim3 >= 10x real time
 DEFAULT_TIMESTEP = 0.002   # s, `discrete` integrator
 DAMPING_TIME = 0.1         # s, joint damping = DAMPING_TIME × stiffness: ~critical for the slowest modes
-KP_RATIO = 3000.0          # length servo gain / chamber stiffness of the tube (300: 0.17 mm servo sag)
+KP_RATIO = 1000.0          # length servo gain / chamber stiffness: 300 sags 0.17 mm, 3000 is 1.8x slower
 CHAMBER_TAU = 0.05         # s, first-order lag of every chamber actuator (filling time)
 BASE_RANGE = 1.0           # m, planar-base travel (±) on x and y
 BASE_MASS = 0.5            # kg

@@ -96,6 +96,7 @@ def run_validation(arm, mode: str = "length", gravity: bool = False, samples: in
     ends = [(i, 1.0) for i in range(1, arm.n_segments + 1)]
     tip_err, body_err, seg_err, chamber_err, bends, steady_t = [], [], [], [], [], []
     unsettled, diverged = 0, 0
+    reachable = []          # pressure plant: the map's pressures lie within [0, pressure_max]
     shapes = []
     wall0 = time.perf_counter()
     it = range(samples)
@@ -105,6 +106,9 @@ def run_validation(arm, mode: str = "length", gravity: bool = False, samples: in
         it = tqdm(it, desc=f"validate {arm.name} {mode}", unit="sample")
     for s in it:
         q = rng.uniform(arm.q_min, arm.q_max)
+        if mode == "pressure":
+            p = physics.pressure_map.pressure(q)
+            reachable.append(bool(np.all(p >= 0.0) and np.all(p <= arm.pressure_max)))
         physics.reset()
         physics.set_command(np.concatenate([physics.base_position(), q]) if arm.planar else q)
         if mode == "kinematic":
@@ -153,6 +157,11 @@ def run_validation(arm, mode: str = "length", gravity: bool = False, samples: in
     }
     if mode == "pressure":
         out["pressure_map"] = pressure_map
+        ok = np.array(reachable)
+        out["map_clipped_samples"] = int((~ok).sum())
+        if ok.any():
+            out["tip_error_mm_unclipped"] = _stats(tip_mm[ok])
+            out["tip_error_pct_length_unclipped"] = _stats(tip_mm[ok] / (10.0 * total))
     if gravity:
         out["sag"] = _sag(arm, mode, n_links, pressure_map, timestep)
     if shapes:
@@ -239,6 +248,12 @@ def _print_summary(r: dict) -> None:
     print(f"  body points mean {b['mean']:.3f}  p95 {b['p95']:.3f}  max {b['max']:.3f} mm")
     for s in r["segment_end_error_mm"]:
         print(f"  segment {s['segment']} end mean {s['mean']:.3f}  p95 {s['p95']:.3f}  max {s['max']:.3f} mm")
+    if "map_clipped_samples" in r:
+        u = r.get("tip_error_pct_length_unclipped")
+        extra = (f"; without them tip p95 {r['tip_error_mm_unclipped']['p95']:.3f} mm ({u['p95']:.3f} %)"
+                 if u else "")
+        print(f"  map asked for p < 0 or p > pressure_max (clipped) in {r['map_clipped_samples']} of "
+              f"{r['samples']} samples{extra}")
     c = r["chamber_length_error_mm"]
     print(f"  chamber length error mean {c['mean']:.3f}  p95 {c['p95']:.3f}  max {c['max']:.3f} mm")
     st = r["steady_time_s"]
