@@ -132,3 +132,16 @@ def test_tip_only_mode_ignores_body_and_z():
     qd, _ = rd.resolve(Jp[0], np.array([0.01, 0, 0]), -big, big, J_b=Jp[1], pdot_b=np.ones(3), lam_b=1.0,
                        z=np.ones(9), damping=MU, tip_only=True)
     np.testing.assert_allclose(qd, rd.dls_pinv(Jp[0], MU) @ np.array([0.01, 0, 0]))
+
+
+def test_box_dls_warm_start_gives_the_same_optimum():
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(3, 9)) * 10
+    lo, hi = np.zeros(9), np.full(9, 0.02)
+    b = rng.normal(size=3) * 0.05
+    x0, sat = rd.box_dls(A, b, lo, hi, MU)
+    warm = (sat & (x0 <= lo), sat & (x0 >= hi))
+    for b2 in (b, b * 1.01, -b):
+        ref, _ = rd.box_dls(A, b2, lo, hi, MU)
+        x, _ = rd.box_dls(A, b2, lo, hi, MU, warm=warm)
+        np.testing.assert_allclose(x, ref, atol=1e-12)

@@ -59,8 +59,9 @@ def task_priority(J_t, pdot_t, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping
 
     q_dot = J_t^+ p_t + lam_b Jt~^+ (p_b - J_b J_t^+ p_t) + lam_b N_t (I - Jt~^+ Jt~) z + (1 - lam_b) N_t z,
     N_t = I - J_t^+ J_t, Jt~ = J_b N_t. The pseudo-inverses that map task velocities are damped
-    (bounded); the projectors N_t and I - Jt~^+ Jt~ are exact (from the SVD), so the lower-priority
-    terms never disturb the tip task. Shapes: J_t, J_b (3, n); pdot (3,); z (n,) or None.
+    (bounded); the tip's projector N_t is exact (from the SVD), so the lower-priority terms never
+    disturb the tip task; I - Jt~^+ Jt~ (which only guards the body task from z) uses the damped one.
+    Shapes: J_t, J_b (3, n); pdot (3,); z (n,) or None.
     Returns (q_dot_t, q_dot_low): the tip term and the sum of the lower-priority terms, each (n,).
     """
     if (J_b is None or lam_b == 0.0) and z is None:
@@ -70,10 +71,11 @@ def task_priority(J_t, pdot_t, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping
     low = np.zeros_like(qt)
     if J_b is not None and lam_b > 0.0:
         Jtil = J_b @ N_t
-        Jtil_pinv, N_til = _svd_terms(Jtil, damping)
+        Jtil_pinv = dls_pinv(Jtil, damping)
         low += lam_b * (Jtil_pinv @ (pdot_b - J_b @ qt))      # (22) q_dot_b
         if z is not None:
-            low += N_t @ (lam_b * (N_til @ z) + (1.0 - lam_b) * z)   # (22) q_dot_c1 + (23) q_dot_c2
+            Nz = z - Jtil_pinv @ (Jtil @ z)                   # (I - Jt~^+ Jt~) z, damped (lowest task)
+            low += N_t @ (lam_b * Nz + (1.0 - lam_b) * z)     # (22) q_dot_c1 + (23) q_dot_c2
     elif z is not None:
         low += N_t @ z                                        # (23) q_dot_c2, lam_c2 = 1
     return qt, low
