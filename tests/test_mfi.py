@@ -77,6 +77,9 @@ def test_params_from_dict_and_errors():
         MFIPolicy(SIM3)(obs)
     assert e.value.key == "goal"
     np.testing.assert_allclose(MFIParams(r_ref=(0, 0, -2)).r_ref, (0, 0, -1))
+    with pytest.raises(MjsoftError) as e:                       # active points must match m
+        MFIPolicy(SIM3, params={"active_points_per_segment": 4})(observation(SIM3))
+    assert e.value.key == "body_points"
 
 
 def test_defaults_are_the_values_that_worked():

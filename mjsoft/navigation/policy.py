@@ -85,6 +85,12 @@ class ReactivePolicy:
         q = np.clip(np.asarray(obs["chamber_lengths"], float), self.arm.q_min, self.arm.q_max)
         if q.shape != (self.arm.n_chambers,):
             raise MjsoftError(f"must have shape ({self.arm.n_chambers},), got {q.shape}", key="chamber_lengths")
+        m = len(self.points)
+        if np.shape(obs["body_points"]) != (m, 3) or np.shape(obs["sensed_points"]) != (m + 1, 3):
+            raise MjsoftError(f"body_points must be ({m}, 3) and sensed_points ({m + 1}, 3) for "
+                              f"{self.params.active_points_per_segment} active points per segment, got "
+                              f"{np.shape(obs['body_points'])} and {np.shape(obs['sensed_points'])}",
+                              key="body_points")
         if self._off:
             base = np.asarray(obs.get("base_position", np.zeros(2)), float).reshape(2)
             q = np.concatenate([base, q])
