@@ -61,6 +61,7 @@ import numpy as np
 PLANTS = ("kinematic", "length", "pressure")
 DEFAULT_LINKS = 5          # links per segment: 4/5/6/8 gave sim3 length p95 tip error 0.64/0.49/0.40/0.30 %
                            # at 12/8.5/5.8/3.3k steps/s (`mjsoft bench model`): 5 keeps sim3 >= 10x real time
+KINEMATIC_LINKS = 10       # kinematic plant: 0.28 % p95 tip error (0.61 % at 5) at 219x real time
 DEFAULT_TIMESTEP = 0.002   # s, `discrete` integrator
 DAMPING_TIME = 0.1         # s, joint damping = DAMPING_TIME × stiffness: ~critical for the slowest modes
 KP_RATIO = 1000.0          # length servo gain / chamber stiffness: 300 sags 0.17 mm, 3000 is 1.8x slower
@@ -82,8 +83,12 @@ _ARM_BITS = (1, 0)
 _WORLD_BITS = (0, 1)
 
 
-def links_or_default(links_per_segment: int | None) -> int:
-    n = DEFAULT_LINKS if links_per_segment is None else int(links_per_segment)
+def links_or_default(links_per_segment: int | None, plant: str = "length") -> int:
+    """The link count to use: the given one, else :data:`KINEMATIC_LINKS` for the kinematic plant (its
+    cost hardly depends on it) and :data:`DEFAULT_LINKS` for the dynamic plants."""
+    if links_per_segment is None:
+        return KINEMATIC_LINKS if plant == "kinematic" else DEFAULT_LINKS
+    n = int(links_per_segment)
     if n < 2:
         raise ValueError(f"links_per_segment must be >= 2, got {links_per_segment}")
     return n
@@ -124,7 +129,8 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
     Args:
         arm: :class:`mjsoft.arm.Arm` (fixed or planar base).
         scene: :class:`mjsoft.scene.Scene` or None (floor only).
-        links_per_segment: N rigid links per segment (default :data:`DEFAULT_LINKS`).
+        links_per_segment: N rigid links per segment (default :data:`DEFAULT_LINKS`, or
+            :data:`KINEMATIC_LINKS` for the kinematic plant).
         plant: "kinematic" | "length" | "pressure" (selects the chamber actuators).
         gravity: gravity on (−9.81 m/s² along −z) or off.
         timestep: s (default :data:`DEFAULT_TIMESTEP`).
@@ -135,7 +141,7 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
 
     if plant not in PLANTS:
         raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
-    n_links = links_or_default(links_per_segment)
+    n_links = links_or_default(links_per_segment, plant)
     scene = Scene() if scene is None else scene
     dt = DEFAULT_TIMESTEP if timestep is None else float(timestep)
     total = arm.total_length

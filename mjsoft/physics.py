@@ -71,26 +71,44 @@ def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
     return ten / np.repeat(_sinc(phi / (2 * n_links)), 3) - np.repeat(arm.L0, 3)
 
 
-def joint_configuration(arm, q, n_links: int):
+class _Geometry:
+    """Per-segment constants of the kinematic map, computed once (arrays (n_segments,))."""
+
+    def __init__(self, arm, n_links: int):
+        self.n = n_links
+        self.r = arm.r
+        self.L0 = arm.L0
+        self.c = np.array([model_lib.joint_offset(seg, n_links) for seg in arm.segments])
+        self.half = self.L0 / (2 * n_links)
+        self.b = self.half + self.c
+
+
+def joint_configuration(arm, q, n_links: int, geometry: _Geometry | None = None):
     """PRB joint values that lay the rod's discs on the modal arcs of q.
 
     Every ball joint of segment i turns by the arc's zero-twist rotation over ds,
     exp(hat((−v, u, 0)/N)); the slide makes the disc spacing the arc's chord (s/N)·sinc(β/2), β = φ/N.
     Returns (quat (n_segments, 4) as w, x, y, z; e (n_segments,), m).
     """
-    u, v, s = segment_curvatures(arm, q)
-    un, vn = u / n_links, v / n_links
+    g = _Geometry(arm, n_links) if geometry is None else geometry
+    ql = np.asarray(q, dtype=float).reshape(-1, 3)
+    un = (ql[:, 1] + ql[:, 2] - 2.0 * ql[:, 0]) / (3.0 * g.r * g.n)
+    vn = (ql[:, 2] - ql[:, 1]) / (_SQRT3 * g.r * g.n)
+    s = g.L0 + ql.mean(axis=1)
     beta = np.hypot(un, vn)
-    h = 0.5 * _sinc(beta / 2)                   # sin(β/2)/β
-    quat = np.stack([np.cos(beta / 2), -vn * h, un * h, np.zeros_like(un)], axis=1)
+    sh = np.sinc(beta / (2 * np.pi))            # sinc(β/2)
+    h = 0.5 * sh                                # sin(β/2)/β
+    quat = np.empty((len(un), 4))
+    quat[:, 0] = np.cos(beta / 2)
+    quat[:, 1] = -vn * h
+    quat[:, 2] = un * h
+    quat[:, 3] = 0.0
     # Disc k -> k+1 is (0, 0, a) + R (0, 0, b) with a = ds/2 - c + e, b = ds/2 + c: pick e so that its
     # length is the arc's chord.
-    chord = s / n_links * _sinc(beta / 2)
-    c = np.array([model_lib.joint_offset(seg, n_links) for seg in arm.segments])
-    half = arm.L0 / (2 * n_links)
-    b = half + c
-    a = -b * np.cos(beta) + np.sqrt(np.maximum(chord**2 - (b * np.sin(beta)) ** 2, 0.0))
-    return quat, a - (half - c)
+    chord = s / g.n * sh
+    bs = g.b * np.sin(beta)
+    a = -g.b * np.cos(beta) + np.sqrt(np.maximum(chord * chord - bs * bs, 0.0))
+    return quat, a - (g.half - g.c)
 
 
 class SoftArmPhysics(dm_mujoco.Physics):
@@ -103,7 +121,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
               gravity: bool = True, pressure_map: str = "calibrated",
               timestep: float | None = None) -> SoftArmPhysics:
         """Compile the model of ``arm`` in ``scene`` once and wrap it (arguments as :func:`model.build_spec`)."""
-        n_links = model_lib.links_or_default(links_per_segment)
+        n_links = model_lib.links_or_default(links_per_segment, plant)
         m = model_lib.build_model(arm, scene, links_per_segment=n_links, plant=plant, gravity=gravity,
                                   timestep=timestep)
         obj = cls.__new__(cls)
@@ -122,12 +140,21 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self.pressure_map = get_map(arm, pressure_map)
 
     def copy(self, share_model=False):
+        """A copy with the same arm, plant, command, status and full state."""
         new = self.__class__.__new__(self.__class__)
         new._configure(self.arm, self.plant, self.links_per_segment, self.pressure_map_name)
         new._warnings_cause_exception = True
         new._reload_from_data(self.data._make_copy(share_model=share_model))
+        src, dst = self._d, new._d
+        for field in ("qpos", "qvel", "act", "ctrl", "qpos_spring"):
+            holder_src = self._m if field == "qpos_spring" else src
+            holder_dst = new._m if field == "qpos_spring" else dst
+            np.copyto(getattr(holder_dst, field), getattr(holder_src, field))
+        dst.time = src.time
         new._command = self._command.copy()
         new._status = self._status
+        mujoco.mj_forward(new._m, dst)
+        new._mark_good()
         return new
 
     def _reload_from_data(self, data):
@@ -152,6 +179,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         ball = np.array([[jq(f"seg{i}_link{k}_bend") for k in range(1, n + 1)] for i in seg])
         self._q_ball = ball[:, :, None] + np.arange(4)       # (n_segments, N, 4) quaternion addresses
         self._ball_flat = self._q_ball.reshape(-1, 4)
+        self._geometry = _Geometry(arm, n)
         self._ax_flat = self._q_ax.reshape(-1)
         # Link length 2h between two joints, per joint (m), for the PRB correction.
         self._two_h = np.repeat(arm.L0 / n, n)
@@ -240,9 +268,9 @@ class SoftArmPhysics(dm_mujoco.Physics):
         base, q = self._split(a)
         d = self._d
         if self.plant == "kinematic":
-            self._write_shape(q, base)   # joint positions are set in step(); keep ctrl consistent
-            d.ctrl[self._act_ch] = tendon_targets(self.arm, q, self.links_per_segment)
-        elif self.plant == "length":
+            self._write_shape(q, base)   # joint positions are set in step(); no actuators in use
+            return
+        if self.plant == "length":
             d.ctrl[self._act_ch] = tendon_targets(self.arm, q, self.links_per_segment)
         else:
             p = np.clip(self.pressure_map.pressure(q), 0.0, self.arm.pressure_max)
@@ -260,7 +288,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._set_qpos(self._d.qpos, q, base)
 
     def _set_qpos(self, qpos, q, base) -> None:
-        quat, e = joint_configuration(self.arm, q, self.links_per_segment)
+        quat, e = joint_configuration(self.arm, q, self.links_per_segment, self._geometry)
         qpos[self._q_ax] = e[:, None]
         qpos[self._q_ball] = quat[:, None, :]
         if base is not None:
@@ -365,8 +393,8 @@ class SoftArmPhysics(dm_mujoco.Physics):
 
     def _healthy(self, warn) -> bool:
         d = self._d
-        return (warn.sum() == self._n_warn and np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()
-                and np.abs(d.qvel).max(initial=0.0) <= QVEL_MAX)
+        # A NaN anywhere in qvel makes the max NaN and the comparison False; a bad qpos makes MuJoCo warn.
+        return warn.sum() == self._n_warn and np.abs(d.qvel).max(initial=0.0) <= QVEL_MAX
 
     def _save_good(self) -> None:
         d = self._d

@@ -76,7 +76,7 @@ def run_validation(arm, mode: str = "length", gravity: bool = False, samples: in
         arm: an :class:`mjsoft.arm.Arm` or a name/path for :func:`mjsoft.arm.load_arm`.
         mode: plant, "length" | "pressure" | "kinematic".
         gravity: gravity on or off.  samples: number of random commands.  seed: their seed.
-        links_per_segment: PRB links per segment (default :data:`mjsoft.model.DEFAULT_LINKS`).
+        links_per_segment: PRB links per segment (default: the plant's, :func:`mjsoft.model.links_or_default`).
         pressure_map: "calibrated" | "paper" (pressure plant only).
         progress: show a tqdm bar.  physics: reuse a built :class:`SoftArmPhysics` (must match).
         keep_shapes: keep rod and kinematic backbones of the first ``keep_shapes`` samples (for plots).
@@ -86,7 +86,7 @@ def run_validation(arm, mode: str = "length", gravity: bool = False, samples: in
     from mjsoft.model import links_or_default
 
     arm = load_arm(arm)
-    n_links = links_or_default(links_per_segment)
+    n_links = links_or_default(links_per_segment, mode)
     if physics is None:
         physics = _clear_physics(arm, mode, n_links, gravity, pressure_map, timestep)
     arm = physics.arm

@@ -180,7 +180,10 @@ def test_works_inside_a_dm_control_environment():
         ts = env.step(q)
     assert np.isfinite(ts.observation["tip"]).all()
     assert ts.observation["tip"][0] > 0.005            # chambers 2 and 3 long: bends toward +x
-    assert ph.copy().plant == "pressure"
+    twin = ph.copy()
+    assert twin.plant == "pressure" and twin.status == "ok"
+    np.testing.assert_allclose(twin.tip_position(), ph.tip_position())
+    np.testing.assert_allclose(twin.command(), ph.command())
 
 
 def test_pressure_maps():
