@@ -1,21 +1,22 @@
 """MuJoCo model of a soft continuum arm: a pseudo-rigid-body (PRB) rod built with ``mujoco.MjSpec``.
 
 Layout (../shared/design/mujoco4_notes.md): every segment i of length L0_i is cut into N rigid links of
-length ds = L0_i / N. Link k carries *disc* k (k = 1..N) at its centre, i.e. at arc length k·ds; disc 0
-of segment i is the last disc of the previous segment (or the base). The joints of link k sit midway
-between disc k-1 and disc k: a ball joint (bending and torsion) and an axial slide (extension).
-A universal joint (two hinges) was measured first: a chain of them twists by itself when it bends out of
-the x or y plane (2° per segment at 3 rad bend, 11-56 mm at the tip of sim3). A ball joint's spring acts
-on the rotation vector, whose axial part is the rod's true torsion strain, so every modal (zero-twist)
-arc is exact. Its stiffness is isotropic: E·I/ds in bending and also in torsion (1.5 × the tube's G·J,
-which keeps the torsional buckling that pushed chambers cause, Σ F·r² > torsion stiffness·ds, away).
-The slide comes first, so its extension e lengthens the parent's side of the joint; a bent chain then
-turns its chords off the arc by (β/2)·(e − 2c)/(ds + e). The joint therefore sits ``c`` = (mid-range
-extension)/2 nearer the previous disc (ds/2 − c before it, ds/2 + c after it): centred between the discs
-at mid-range extension, which shrinks that offset 3-4× on random commands. (Alternating the joint order
-link by link cancels it too, but makes odd and even links differ and the rod drift into twist.)
-Slide stiffness is E·A_w/ds of the
-hollow tube; damping is ``DAMPING_TIME`` times the stiffness.
+length ds = L0_i / N. Link k carries *disc* k (k = 1..N), the cross-section at arc length k·ds; disc 0
+of segment i is the last disc of the previous segment (or the base). The joints of link k sit between
+disc k-1 and disc k: a ball joint (bending and torsion) and an axial slide (extension).
+
+* Ball, not universal joint: a chain of universal joints (two hinges) twists by itself when it bends out
+  of the x or y plane (measured: 2° per segment at a 3 rad bend, 14 mm at the tip of sim3 in the
+  kinematic plant). A ball joint's spring acts on the rotation vector, whose axial part is the rod's
+  torsion strain, so every modal (zero-twist) arc is represented exactly. Its stiffness is isotropic:
+  E·I/ds in bending and in torsion (1.5 × the tube's G·J; no load of this model twists the rod).
+* The slide comes first, so its extension e lengthens the parent's side of the joint, and a bent chain
+  turns its chords off the arc by about (β/2)·(e − 2c)/(ds + e) (β the joint's bend). The joint
+  therefore sits ``c`` = (mid-range extension)/2 nearer the previous disc (ds/2 − c before it, ds/2 + c
+  after it): centred between the discs at mid-range extension (:func:`joint_offset`).
+* Slide stiffness E·A_w/ds of the hollow tube (A_w the wall area, I its second moment); damping is
+  ``DAMPING_TIME`` times the stiffness of each joint. Mass from the density and the wall area less the
+  chambers.
 
 Each chamber is a spatial tendon through sites at radius r on the discs 0..N of its own segment
 (chamber 1 at 0° on +x, 2 at 120°, 3 at 240°). A tendon through the disc centres (the *spine*) and a fixed
@@ -46,8 +47,10 @@ Plants (``plant=``): ``"length"`` puts a position servo on every chamber tendon 
 length, m); ``"pressure"`` pushes every chamber tendon with force p·A (ctrl = p, Pa, A = area of one
 pressure channel) and pulls the spine / pushes the axial tendon with the summed force, so that the end-cap
 load acts as the follower couple and wall tension of the continuous tube instead of a polyline that cuts
-inside the joints; ``"kinematic"`` compiles the length model and is driven by writing joint positions
-(:mod:`mjsoft.physics`). Length or pressure commands in the action units are converted by
+inside the joints (the physics adds a PRB correction of the joint rest shapes, see
+:meth:`mjsoft.physics.SoftArmPhysics._prb_correction`); ``"kinematic"`` compiles the length model and is
+driven by writing joint positions (:mod:`mjsoft.physics`). Chamber actuators have a first-order lag
+``CHAMBER_TAU``. Length or pressure commands in the action units are converted by
 :mod:`mjsoft.physics`, never here.
 """
 

@@ -9,14 +9,21 @@ coordinates first when the arm has a planar base (``arm.n_action``). The plant d
 * ``length`` -- ideal length-controlled chambers: position servos on the chamber tendons.
 * ``pressure`` -- the pneumatic prototype: the command goes through a pressure map
   (:mod:`mjsoft.pressure_map`, ``"calibrated"`` beam theory or the ``"paper"``'s linear map) and every
-  chamber tendon is pushed with p·A; the shape follows the elastic rod.
+  chamber tendon is pushed with p·A (pressures clipped to [0, pressure_max]: a chamber cannot pull);
+  the shape follows the elastic rod. Two O(β²) discretisation effects of the rigid links are corrected
+  in the joints' rest shapes (:meth:`SoftArmPhysics._prb_correction`), so the rod's statics are the
+  continuous tube's at any link count.
+
+Timestep: ``model.DEFAULT_TIMESTEP`` (2 ms, ``discrete`` integrator). The kinematic plant does one
+geometric update per :meth:`SoftArmPhysics.step` call, whatever ``nstep``.
 
 The tendon of a chamber is a polyline through its disc sites, so a perfect arc of chamber length L0 + l
 measures (L0 + l)·sinc(φ/2N) (chords of the arc; φ the segment's bending angle, N links). Length targets
 and the :meth:`SoftArmPhysics.chamber_lengths` read-out use that exact relation, so the servo asks for the
 arc and not for a polyline that is too long.
 
-Sim health: every step checks MuJoCo's warning counters and the finiteness (and size) of qpos/qvel. On a
+Sim health: every step checks MuJoCo's warning counters and the finiteness and size of qvel (MuJoCo warns
+on a bad qpos). On a
 divergence the state rolls back to the last good step, ``status`` becomes ``"diverged"`` and the physics
 freezes: no further commands, no further steps, never NaN onward.
 """
