@@ -327,26 +327,29 @@ def bench_model(args) -> int:
     One core (the caller's process); a new random command every 20 ms of simulated time.
     ``args.quick`` shortens the timing and the validation.
     """
-    from mjsoft.model import DEFAULT_LINKS
+    from mjsoft.model import links_or_default
 
     quick = bool(getattr(args, "quick", False))
     seconds = 0.5 if quick else 2.0
     samples = 4 if quick else 20
-    links = (DEFAULT_LINKS,) if quick else sorted({4, 6, DEFAULT_LINKS, 10})
     rng = np.random.default_rng(0)
+    print("steps/s on this process's core, a new random command every 20 ms of simulated time (the kinematic "
+          "plant updates once per command); tip error: validation, gravity off, seeded random commands")
     print(f"{'arm':7s} {'plant':10s} {'links':>5s} {'nv':>4s} {'dt ms':>6s} {'steps/s':>9s} {'x real':>7s} "
           f"{'tip p95 mm':>10s} {'tip p95 %':>9s}  target")
     for name, target in (("sim3", 10.0), ("proto2", 30.0)):
         arm = load_arm(name)
         for plant in ("kinematic", "length", "pressure"):
-            for n in links:
+            default = links_or_default(None, plant)
+            for n in ((default,) if quick else sorted({4, 5, 6, 10, default})):
                 ph = _clear_physics(arm, plant, n, False, "calibrated", None)
                 sps = _steps_per_second(ph, seconds, rng)
                 rt = sps * ph.model.opt.timestep
                 v = run_validation(arm, mode=plant, gravity=False, samples=samples, seed=1,
                                    links_per_segment=n, physics=ph)
                 tgt = 200.0 if plant == "kinematic" else target
-                print(f"{name:7s} {plant:10s} {n:5d} {ph.model.nv:4d} {ph.model.opt.timestep * 1e3:6.1f} "
+                mark = "*" if n == default else " "
+                print(f"{name:7s} {plant:10s} {n:4d}{mark} {ph.model.nv:4d} {ph.model.opt.timestep * 1e3:6.1f} "
                       f"{sps:9.0f} {rt:7.1f} {v['tip_error_mm']['p95']:10.3f} "
                       f"{v['tip_error_pct_length']['p95']:9.3f}  >= {tgt:g}x {'ok' if rt >= tgt else 'MISS'}",
                       flush=True)
