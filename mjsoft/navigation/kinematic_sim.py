@@ -132,6 +132,16 @@ def scene_a() -> tuple[np.ndarray, list[Box]]:
     return np.array([0.2, 0.0, 0.40]), [plate([0.1, 0.0, 0.44], [math.cos(a), math.sin(a), 0.0], 0.2, 0.2)]
 
 
+def perturbed_scene_a(random) -> tuple[np.ndarray, list[Box]]:
+    """A random variant of :func:`scene_a`: goal +-2 cm, plate centre +-1 cm (uniform), normal
+    horizontal at 10-30 degrees either side of x. ``random``: a numpy Generator or a seed."""
+    rng = np.random.default_rng(random)
+    goal = np.array([0.2, 0.0, 0.40]) + rng.uniform(-0.02, 0.02, 3)
+    a = math.radians(rng.uniform(10, 30)) * rng.choice([-1, 1])
+    c = np.array([0.1, 0.0, 0.44]) + rng.uniform(-0.01, 0.01, 3)
+    return goal, [plate(c, [math.cos(a), math.sin(a), 0.0], 0.2, 0.2)]
+
+
 def benchmark(policy, steps: int = 2000, scene=None) -> float:
     """Mean wall time of one policy call in a closed loop of ``scene`` (default :func:`scene_a`), s.
 
@@ -159,11 +169,24 @@ def benchmark(policy, steps: int = 2000, scene=None) -> float:
     return total[0] / steps
 
 
-if __name__ == "__main__":      # python -m mjsoft.navigation.kinematic_sim: scene (a) and the step cost
+if __name__ == "__main__":      # python -m mjsoft.navigation.kinematic_sim [N]: scene (a), step cost, N variants
+    import sys
+
     from mjsoft.arm import load_arm
     from mjsoft.navigation import APFPolicy, MFIPolicy
 
     arm = load_arm("sim3")
+    if len(sys.argv) > 1:
+        rng = np.random.default_rng(1)
+        variants = {"MFI": (MFIPolicy, {}), "MFI clip-only": (MFIPolicy, {"limits": "clip"}),
+                    "MFI no guard": (MFIPolicy, {"K_guard": 0.0}), "APF": (APFPolicy, {})}
+        scenes = [perturbed_scene_a(rng) for _ in range(int(sys.argv[1]))]
+        for name, (cls, over) in variants.items():
+            runs = [run(cls(arm, params=over), g, obs, steps=5000) for g, obs in scenes]
+            reached = sum(r["first_reached"] is not None for r in runs)
+            close = sum(r["min_clearance"] < 0.0115 for r in runs)
+            print(f"{name}: reached {reached}/{len(runs)}, clearance below 11.5 mm in {close}, "
+                  f"smallest {min(r['min_clearance'] for r in runs) * 1000:.1f} mm")
     goal, obstacles = scene_a()
     for cls in (MFIPolicy, APFPolicy):
         res = run(cls(arm), goal, obstacles, steps=3000)
