@@ -146,3 +146,35 @@ def test_whole_body_term_keeps_body_off_a_plane():
     assert blind["min_clearance"] < 0.002
     assert seen["min_clearance"] > 0.015
     assert seen["first_reached"] is not None
+
+
+@pytest.mark.parametrize("cls_name", ["MFIPolicy", "APFPolicy"])
+def test_actions_stay_finite_and_in_bounds_on_random_and_degenerate_input(cls_name):
+    import mjsoft.navigation as nav
+
+    rng = np.random.default_rng(5)
+    for arm in (SIM3, SIM3.with_base("planar"), load_arm("proto2")):
+        pol = getattr(nav, cls_name)(arm)
+        m = len(pol.points)
+        for i in range(60):
+            q = rng.uniform(arm.q_min, arm.q_max)
+            obs = observation(arm, q=q, goal=rng.uniform(-0.3, 0.5, 3))
+            pts = np.vstack([obs["tip_position"], obs["body_points"]])
+            kind = i % 4
+            if kind == 0:                                      # obstacle touching every point (r = 0)
+                obs["sensed_points"], obs["sensed_valid"] = pts.copy(), np.ones(m + 1)
+            elif kind == 1:                                    # random nearby points
+                obs["sensed_points"] = pts + rng.normal(scale=0.02, size=pts.shape)
+                obs["sensed_valid"] = (rng.uniform(size=m + 1) > 0.5).astype(float)
+            elif kind == 2:                                    # goal at the tip, head-on velocity
+                obs["goal"] = obs["tip_position"].copy()
+                obs["sensed_points"][0] = obs["tip_position"] + [0.0, 0.0, 0.01]
+                obs["sensed_valid"][0] = 1.0
+                obs["tip_velocity"] = np.array([0.0, 0.0, 0.02])
+            a = pol(obs)
+            lo = np.concatenate([np.full(arm.n_action - arm.n_chambers, -np.inf), arm.q_min])
+            hi = np.concatenate([np.full(arm.n_action - arm.n_chambers, np.inf), arm.q_max])
+            assert a.shape == (arm.n_action,) and np.all(np.isfinite(a))
+            assert np.all(a >= lo) and np.all(a <= hi)
+            if i % 10 == 9:
+                pol.reset()
