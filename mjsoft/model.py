@@ -65,7 +65,9 @@ PLANTS = ("kinematic", "length", "pressure")
 DEFAULT_LINKS = 5          # links per segment: 4/5/6/8 gave sim3 length p95 tip error 0.64/0.49/0.40/0.30 %
                            # at 12/8.5/5.8/3.3k steps/s (`mjsoft bench model`): 5 keeps sim3 >= 10x real time
 KINEMATIC_LINKS = 10       # kinematic plant: 0.28 % p95 tip error (0.61 % at 5) at 219x real time
-DEFAULT_TIMESTEP = 0.002   # s, `discrete` integrator
+DEFAULT_TIMESTEP = 0.002   # s, `discrete` integrator (pressure and kinematic plants)
+LENGTH_TIMESTEP = 0.004    # s, length plant: same tip error as 2 ms (0.485 vs 0.485 % p95, sim3, 5 links)
+                           # at half the cost; its stiff servos make `discrete` iterate (2-4x a pressure step)
 DAMPING_TIME = 0.1         # s, joint damping = DAMPING_TIME × stiffness: ~critical for the slowest modes
 KP_RATIO = 1000.0          # length servo gain / chamber stiffness: 300 sags 0.17 mm, 3000 is 1.8x slower
 CHAMBER_TAU = 0.05         # s, first-order lag of every chamber actuator (filling time)
@@ -95,6 +97,11 @@ def links_or_default(links_per_segment: int | None, plant: str = "length") -> in
     if n < 2:
         raise ValueError(f"links_per_segment must be >= 2, got {links_per_segment}")
     return n
+
+
+def default_timestep(plant: str) -> float:
+    """:data:`LENGTH_TIMESTEP` for the length plant, :data:`DEFAULT_TIMESTEP` otherwise, s."""
+    return LENGTH_TIMESTEP if plant == "length" else DEFAULT_TIMESTEP
 
 
 def joint_offset(seg, n_links: int) -> float:
@@ -136,7 +143,7 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
             :data:`KINEMATIC_LINKS` for the kinematic plant).
         plant: "kinematic" | "length" | "pressure" (selects the chamber actuators).
         gravity: gravity on (−9.81 m/s² along −z) or off.
-        timestep: s (default :data:`DEFAULT_TIMESTEP`).
+        timestep: s (default :func:`default_timestep` of the plant).
     Returns:
         An uncompiled ``mujoco.MjSpec``; :func:`build_model` compiles it.
     """
@@ -146,7 +153,7 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
         raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
     n_links = links_or_default(links_per_segment, plant)
     scene = Scene() if scene is None else scene
-    dt = DEFAULT_TIMESTEP if timestep is None else float(timestep)
+    dt = default_timestep(plant) if timestep is None else float(timestep)
     total = arm.total_length
     spec = mujoco.MjSpec()
     spec.modelname = f"mjsoft_{arm.name}"

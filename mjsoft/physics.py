@@ -14,7 +14,8 @@ coordinates first when the arm has a planar base (``arm.n_action``). The plant d
   in the joints' rest shapes (:meth:`SoftArmPhysics._prb_correction`), so the rod's statics are the
   continuous tube's at any link count.
 
-Timestep: ``model.DEFAULT_TIMESTEP`` (2 ms, ``discrete`` integrator). The kinematic plant does one
+Timestep: ``model.default_timestep(plant)`` (``discrete`` integrator; 4 ms for the length plant, 2 ms for
+the others). The kinematic plant does one
 geometric update per :meth:`SoftArmPhysics.step` call, whatever ``nstep``.
 
 The tendon of a chamber is a polyline through its disc sites, so a perfect arc of chamber length L0 + l
