@@ -62,9 +62,11 @@ import mujoco
 import numpy as np
 
 PLANTS = ("kinematic", "length", "pressure")
-DEFAULT_LINKS = 5          # links per segment: 4/5/6/8 gave sim3 length p95 tip error 0.64/0.49/0.40/0.30 %
-                           # at 12/8.5/5.8/3.3k steps/s (`mjsoft bench model`): 5 keeps sim3 >= 10x real time
-KINEMATIC_LINKS = 10       # kinematic plant: 0.28 % p95 tip error (0.61 % at 5) at 219x real time
+DEFAULT_LINKS = 5          # links per segment, dynamic plants. `mjsoft bench model`, sim3 length plant,
+                           # 4/5/6/10 links: p95 tip error 0.81/0.56/0.45/0.32 % at 20/15/15/4.6x real time
+                           # (pressure 21x, proto2 length 49x, pressure 42x at 5): 5 holds both the 1 % and
+                           # the speed targets with margin
+KINEMATIC_LINKS = 10       # kinematic plant: 0.28 % p95 tip error (0.61 % at 5), 300x real time either way
 DEFAULT_TIMESTEP = 0.002   # s, `discrete` integrator (pressure and kinematic plants)
 LENGTH_TIMESTEP = 0.004    # s, length plant: same tip error as 2 ms (0.485 vs 0.485 % p95, sim3, 5 links)
                            # at half the cost; its stiff servos make `discrete` iterate (2-4x a pressure step)
