@@ -166,6 +166,8 @@ class SoftArmPhysics(dm_mujoco.Physics):
         return new
 
     def _reload_from_data(self, data):
+        if not hasattr(self, "arm"):
+            raise TypeError("SoftArmPhysics needs its arm: use SoftArmPhysics.build(...) or .copy()")
         self._ready = False
         super()._reload_from_data(data)
         self._index()
