@@ -23,7 +23,7 @@ def rodrigues(w):
     return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(unit3, unit3, st.sampled_from(["up", "always", "never"]))
 def test_boundary_and_avoidance_fields_do_no_work(l_a, n, proj):
     # Zero work: l_a^T F = 0 and l_a^T F_a = 0 for any current, projected or not (Eqs. (8), (10)).
@@ -35,7 +35,7 @@ def test_boundary_and_avoidance_fields_do_no_work(l_a, n, proj):
     assert abs(F_a @ l_a) < 1e-12
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(unit3, unit3)
 def test_boundary_field_follows_the_current_and_avoidance_repels(l_a, n):
     c = l_a @ n
@@ -106,24 +106,29 @@ def test_zero_velocity_rule_uses_the_goal_direction():
     np.testing.assert_allclose(F_t, PRM.K_v * PRM.v_d * np.array([0.0, 0.6, 0.8]))   # Eq. (17)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(unit3, unit3)
 def test_rotation_to_maps_r_ref_to_u(r_ref, u):
     R = fl.rotation_to(r_ref, u, hint=np.array([0.3, -0.2, 0.9]))
-    np.testing.assert_allclose(R @ r_ref, u, atol=1e-9)
-    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
+    np.testing.assert_allclose(R @ r_ref, u, atol=1e-12)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    for u2 in (-r_ref + 6e-8 * fl.perpendicular(r_ref), -r_ref):          # at and next to the antipode
+        u2 = u2 / np.linalg.norm(u2)
+        R = fl.rotation_to(r_ref, u2, hint=u)
+        np.testing.assert_allclose(R @ r_ref, u2, atol=1e-12)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("eps", [0.0, 1e-12, 1e-9, 1e-6])
+@pytest.mark.parametrize("eps", [0.0, 1e-13, 1e-12, 1e-9, 6e-8, 1e-6])
 def test_rotation_to_antiparallel_rule(eps):
     r_ref = np.array([0.0, 0.0, -1.0])
     u = np.array([eps, 0.0, 1.0])
     u /= np.linalg.norm(u)
     hint = np.array([1.0, 0.0, 0.2])
     R = fl.rotation_to(r_ref, u, hint)
-    np.testing.assert_allclose(R @ r_ref, u, atol=1e-6)
-    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-6)
+    np.testing.assert_allclose(R @ r_ref, u, atol=1e-12)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
     if eps == 0.0:
         # pi about the axis of r_ref x hint (the plane of r_ref and the goal): here y.
         np.testing.assert_allclose(R, np.diag([-1.0, 1.0, -1.0]), atol=1e-12)
@@ -151,7 +156,7 @@ def test_so3_log_sign_at_pi_is_deterministic():
     np.testing.assert_allclose(w, [0.0, math.pi, 0.0], atol=1e-12)   # largest component positive
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(unit3, unit3)
 def test_geometric_control_turns_v_toward_goal_without_work(v_hat, g_hat):
     v = 0.02 * v_hat

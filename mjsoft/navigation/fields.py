@@ -20,7 +20,7 @@ import numpy as np
 
 _R_MIN = 1e-6        # m, distances are floored here (contact: the direction is lost, gains stay finite)
 _EPS = 1e-12          # below this a norm counts as zero
-_ANTI_EPS = 1e-8      # 1 + cos(phi) below this counts as antiparallel in Eq. (14)
+_ANTI_EPS = 1e-12     # |r_ref x u| below this (with cos(phi) < 0) counts as antiparallel in Eq. (14)
 _PI_EPS = 1e-3        # pi - beta below this: axis of the log from the symmetric part
 _EYE = np.eye(3)
 _AXES = np.eye(3)
@@ -146,14 +146,20 @@ def pd_field(p: np.ndarray, p_g: np.ndarray, v: np.ndarray, K_P: float, K_D: flo
 def rotation_to(r_ref: np.ndarray, u: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:
     """Eq. (14): R = I + hat(w) + hat(w)^2 / (1 + cos phi), w = r_ref x u, cos phi = r_ref.u; R r_ref = u.
 
-    Antiparallel rule (1 + cos phi < 1e-8, where (14) divides by zero): the rotation by pi about
-    the axis a = unit(r_ref x hint) (the axis the other vector of Eq. (15) rotates about, so R_e
-    stays a rotation in one plane), else about a fixed axis orthogonal to r_ref: R = 2 a a^T - I.
+    Evaluated as I + hat(w) + (1 - cos phi)(w_hat w_hat^T - I) when cos phi < 0 (the same matrix,
+    since hat(w)^2 = w w^T - |w|^2 I and |w|^2 = 1 - cos^2 phi, without dividing by 1 + cos phi).
+    Antiparallel rule (|w| < 1e-12 with cos phi < 0, where (14) is 0/0): the rotation by pi about
+    a = unit(r_ref x hint) (the axis the other vector of Eq. (15) rotates about, so R_e stays a
+    rotation in one plane), else about a fixed axis orthogonal to r_ref: R = 2 a a^T - I.
     """
     cphi = float(r_ref @ u)
-    if 1.0 + cphi > _ANTI_EPS:
-        W = hat(cross(r_ref, u))
+    w = cross(r_ref, u)
+    W = hat(w)
+    if cphi >= 0.0:
         return _EYE + W + (W @ W) / (1.0 + cphi)
+    wh, sw = unit(w)
+    if sw > _ANTI_EPS:
+        return _EYE + W + (1.0 - cphi) * (np.outer(wh, wh) - _EYE)
     a = None
     if hint is not None:
         a, s = unit(cross(r_ref, hint))
