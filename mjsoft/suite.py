@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import collections
 import functools
+import math
 import pathlib
 
 import numpy as np
@@ -142,8 +143,11 @@ def make_environment(task: tasks.Task, random=None, plant: str | None = None, ti
     physics = SoftArmPhysics.build(task.arm, task.scene, plant=task.plant, links_per_segment=links_per_segment,
                                    gravity=gravity)
     if task.plant == "kinematic":
-        physics.model.opt.timestep = task.control_dt   # one geometric update per control step
-    n_sub = max(1, int(round(task.control_dt / physics.timestep())))
+        n_sub = 1                                      # one geometric update per control step
+    else:
+        # A whole number of physics steps per control period, none longer than the plant's default.
+        n_sub = max(1, math.ceil(task.control_dt / physics.timestep() - 1e-9))
+    physics.model.opt.timestep = task.control_dt / n_sub
     kwargs = dict(environment_kwargs or {})
     kwargs.setdefault("time_limit", task.duration if time_limit is None else time_limit)
     kwargs.setdefault("n_sub_steps", n_sub)
