@@ -317,7 +317,9 @@ def _scene_objects(spec, scene, total: float) -> None:
                                     size=size, material="obstacle_mat", contype=_WORLD_BITS[0],
                                     conaffinity=_WORLD_BITS[1], solref=OBSTACLE_SOLREF,
                                     solimp=OBSTACLE_SOLIMP)
-        g.alt.euler = ob.euler
+        # Task files give radians (MuJoCo's default "xyz" sequence); the spec compiler reads degrees.
+        g.alt.type = mujoco.mjtOrientation.mjORIENTATION_EULER
+        g.alt.euler = np.degrees(ob.euler) if spec.compiler.degree else ob.euler
     # Distance probe for mjsoft.sensing: a tiny invisible sphere that never collides; the sensor moves
     # its world pose to each query point and calls mj_geomDistance against every obstacle.
     spec.worldbody.add_geom(name="probe", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=(0, 0, -1.0),

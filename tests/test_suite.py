@@ -118,3 +118,23 @@ def test_sensor_matches_geometry_of_a_plate():
     np.testing.assert_allclose(closest[0], [0.1, 0.0, 0.302 + 0.01], atol=1e-6)
     np.testing.assert_allclose(dist[0], 0.33 - 0.302 - 0.01, atol=1e-6)
     np.testing.assert_allclose(closest[2], [0.12 + 0.01, 0.0, 0.3], atol=1e-6)
+
+
+def test_obstacle_euler_is_mujoco_convention_in_radians():
+    """A task's euler (rad, MuJoCo's "xyz" rotating axes) orients the geom exactly as MJCF would."""
+    import mujoco
+
+    from mjsoft.arm import load_arm
+    from mjsoft.physics import SoftArmPhysics
+    from mjsoft.scene import Obstacle, Scene
+
+    euler = (-1.2, 0.7, 0.4)
+    ph = SoftArmPhysics.build(load_arm("sim3"), Scene(obstacles=(Obstacle("box", (0.2, 0, 0.2), (0.1, 0.05, 0.01),
+                                                                              euler),)), plant="kinematic")
+    mujoco.mj_kinematics(ph.model.ptr, ph.data.ptr)
+    xml = ('<mujoco><compiler angle="radian"/><worldbody><geom type="box" size=".1 .05 .01" euler="'
+           + " ".join(map(str, euler)) + '"/></worldbody></mujoco>')
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    np.testing.assert_allclose(ph.named.data.geom_xmat["obstacle0"], d.geom_xmat[0], atol=1e-12)
