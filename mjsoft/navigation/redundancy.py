@@ -31,12 +31,63 @@ def blend_weight(r: float, r_l1: float, r_l2: float) -> float:
     return math.cos(0.5 * math.pi * (r - r_l1) / (r_l2 - r_l1)) ** 2
 
 
-def dls_pinv(J: np.ndarray, damping: float) -> np.ndarray:
+# --- 3x3 helpers in plain floats (a numpy call costs ~1 us; LAPACK's solve ~5 us at this size) ------
+def _inv_sym3(a00, a01, a02, a11, a12, a22):
+    """Inverse of the symmetric 3x3 matrix [[a00, a01, a02], [., a11, a12], [., ., a22]] (cofactors),
+    as a nested list; None when it is singular."""
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if not det != 0.0 or not math.isfinite(det):
+        return None
+    s = 1.0 / det
+    c01 *= s
+    c02 *= s
+    c12 = (a01 * a02 - a00 * a12) * s
+    return [[c00 * s, c01, c02], [c01, (a00 * a22 - a02 * a02) * s, c12], [c02, c12, (a00 * a11 - a01 * a01) * s]]
+
+
+def _chol_inv3(g, tol):
+    """L^-1 of the Cholesky factor G = L L^T of a symmetric 3x3 G (nested list), or None when G is
+    not positive definite with det(G) > tol tr(G)^3 (then lambda_min / lambda_max > tol)."""
+    a00 = g[0][0]
+    if not a00 > 0.0:
+        return None
+    l00 = math.sqrt(a00)
+    l10 = g[1][0] / l00
+    l20 = g[2][0] / l00
+    d1 = g[1][1] - l10 * l10
+    if not d1 > 0.0:
+        return None
+    l11 = math.sqrt(d1)
+    l21 = (g[2][1] - l20 * l10) / l11
+    d2 = g[2][2] - l20 * l20 - l21 * l21
+    tr = a00 + g[1][1] + g[2][2]
+    if not (d2 > 0.0 and a00 * d1 * d2 > tol * tr * tr * tr):
+        return None
+    l22 = math.sqrt(d2)
+    i00, i11, i22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
+    return [[i00, 0.0, 0.0], [-l10 * i00 * i11, i11, 0.0],
+            [(l10 * l21 - l11 * l20) * i00 * i11 * i22, -l21 * i11 * i22, i22]]
+
+
+def dls_pinv(J: np.ndarray, damping: float, _JJt=None) -> np.ndarray:
     """Damped pseudo-inverse J^T (J J^T + mu^2 I)^-1 of a (k, n) matrix, shape (n, k); ||.|| <= 1/(2 mu)."""
     k = J.shape[0]
-    A = J @ J.T
-    A.flat[:: k + 1] += damping * damping
+    A = J @ J.T if _JJt is None else _JJt
+    mu2 = damping * damping
+    if k == 3:
+        (a00, a01, a02), (_, a11, a12), (_, _, a22) = A.tolist()
+        inv = _inv_sym3(a00 + mu2, a01, a02, a11 + mu2, a12, a22 + mu2)
+        if inv is not None:
+            return J.T @ np.array(inv)
+    A = A.copy()
+    A.flat[:: k + 1] += mu2
     return np.linalg.solve(A, J).T
+
+
+_RANK_TOL = 1e-10     # fast projector only when lambda_min/lambda_max of the Gram matrix exceeds this
 
 
 def _svd_terms(J: np.ndarray, damping: float) -> tuple[np.ndarray, np.ndarray]:
@@ -54,31 +105,114 @@ def _svd_terms(J: np.ndarray, damping: float) -> tuple[np.ndarray, np.ndarray]:
     return pinv, N
 
 
+def _svd_projector(J: np.ndarray) -> np.ndarray:
+    """I - V_r V_r^T (n, n) from the SVD of J, rank r counting singular values above 1e-10 of the largest."""
+    n = J.shape[1]
+    if n == 0:
+        return np.zeros((0, 0))
+    _, s, Vt = np.linalg.svd(J, full_matrices=False)
+    r = int(np.count_nonzero(s > 1e-10 * s[0])) if s.size and s[0] > 0 else 0
+    V = Vt[:r]
+    N = -V.T @ V
+    N.flat[:: n + 1] += 1.0
+    return N
+
+
+def null_projector(J: np.ndarray, _JJt=None) -> np.ndarray:
+    """The exact null-space projector I - V_r V_r^T of J (k, n) (V_r: the right singular vectors of
+    the r singular values above 1e-10 of the largest), shape (n, n).
+
+    For a 3-row J of full rank r = min(3, n) with a well-conditioned Gram matrix (lambda_min /
+    lambda_max > 1e-10, so rank r by the SVD's count too) it is computed without an SVD: zero when
+    r = n; for n > 3, I - Q^T Q with Q the orthonormal rows from two Cholesky-QR passes of J
+    (Q = L2^-1 L1^-1 J, the same row space; the second pass restores the orthogonality the first
+    loses to the condition number). Otherwise from the SVD (:func:`_svd_projector`).
+    """
+    k, n = J.shape
+    if k == 3 and n > 0:
+        if n >= 3:
+            G = (J @ J.T if _JJt is None else _JJt).tolist()
+            Li = _chol_inv3(G, _RANK_TOL)
+            if Li is not None:
+                if n == 3:
+                    return np.zeros((3, 3))
+                Q = np.array(Li) @ J
+                Li = _chol_inv3((Q @ Q.T).tolist(), _RANK_TOL)
+                if Li is not None:
+                    Q = np.array(Li) @ Q
+                    N = Q.T @ Q
+                    np.negative(N, out=N)
+                    N.flat[:: n + 1] += 1.0
+                    return N
+        elif n == 1:
+            c0, c1, c2 = J[:, 0].tolist()
+            if c0 * c0 + c1 * c1 + c2 * c2 > 0.0:
+                return np.zeros((1, 1))
+        else:
+            (h00, h01), (_, h11) = (J.T @ J).tolist()
+            tr = h00 + h11
+            if h00 > 0.0 and h11 > 0.0 and h00 * h11 - h01 * h01 > _RANK_TOL * tr * tr:
+                return np.zeros((2, 2))
+    return _svd_projector(J)
+
+
+def _pinv_and_projector(J: np.ndarray, damping: float) -> tuple[np.ndarray, np.ndarray]:
+    """(damped pseudo-inverse (n, k), exact null-space projector (n, n)) of J, the values of
+    :func:`_svd_terms` (the damped form J^T (J J^T + mu^2 I)^-1 = V diag(s / (s^2 + mu^2)) U^T)."""
+    if J.shape[1] == 0:
+        return _svd_terms(J, damping)
+    G = J @ J.T
+    return dls_pinv(J, damping, G), null_projector(J, G)
+
+
+def _low_terms(N_t, J_b, pb, lam_b, z, damping):
+    """The lower-priority terms of (22)-(23) given the tip's projector N_t and the body target
+    pb = pdot_b - J_b q_dot_t (J_b None or lam_b = 0: the body term is off; z None: no z term)."""
+    n = N_t.shape[0]
+    if J_b is not None and lam_b > 0.0:
+        Jtil = J_b @ N_t
+        Jtil_pinv = dls_pinv(Jtil, damping)
+        low = lam_b * (Jtil_pinv @ pb)                            # (22) q_dot_b
+        if z is not None:
+            Nz = z - Jtil_pinv @ (Jtil @ z)                       # (I - Jt~^+ Jt~) z, damped (lowest task)
+            low += N_t @ (lam_b * Nz + (1.0 - lam_b) * z)         # (22) q_dot_c1 + (23) q_dot_c2
+        return low
+    if z is not None:
+        return N_t @ z                                            # (23) q_dot_c2, lam_c2 = 1
+    return np.zeros(n)
+
+
 def task_priority(J_t, pdot_t, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping=0.02, _tip_terms=None):
     """Eqs. (22)-(24) with the smooth blending of Eq. (25), unconstrained.
 
     q_dot = J_t^+ p_t + lam_b Jt~^+ (p_b - J_b J_t^+ p_t) + lam_b N_t (I - Jt~^+ Jt~) z + (1 - lam_b) N_t z,
     N_t = I - J_t^+ J_t, Jt~ = J_b N_t. The pseudo-inverses that map task velocities are damped
-    (bounded); the tip's projector N_t is exact (from the SVD), so the lower-priority terms never
-    disturb the tip task; I - Jt~^+ Jt~ (which only guards the body task from z) uses the damped one.
+    (bounded); the tip's projector N_t is exact (:func:`null_projector`), so the lower-priority terms
+    never disturb the tip task; I - Jt~^+ Jt~ (which only guards the body task from z) uses the damped one.
     Shapes: J_t, J_b (3, n); pdot (3,); z (n,) or None.
     Returns (q_dot_t, q_dot_low): the tip term and the sum of the lower-priority terms, each (n,).
     """
     if (J_b is None or lam_b == 0.0) and z is None:
         return dls_pinv(J_t, damping) @ pdot_t, np.zeros(J_t.shape[1])
-    Jt_pinv, N_t = _svd_terms(J_t, damping) if _tip_terms is None else _tip_terms
+    Jt_pinv, N_t = _pinv_and_projector(J_t, damping) if _tip_terms is None else _tip_terms
     qt = Jt_pinv @ pdot_t                                     # (22) q_dot_t
-    low = np.zeros_like(qt)
-    if J_b is not None and lam_b > 0.0:
-        Jtil = J_b @ N_t
-        Jtil_pinv = dls_pinv(Jtil, damping)
-        low += lam_b * (Jtil_pinv @ (pdot_b - J_b @ qt))      # (22) q_dot_b
-        if z is not None:
-            Nz = z - Jtil_pinv @ (Jtil @ z)                   # (I - Jt~^+ Jt~) z, damped (lowest task)
-            low += N_t @ (lam_b * Nz + (1.0 - lam_b) * z)     # (22) q_dot_c1 + (23) q_dot_c2
-    elif z is not None:
-        low += N_t @ z                                        # (23) q_dot_c2, lam_c2 = 1
+    use_b = J_b is not None and lam_b > 0.0
+    low = _low_terms(N_t, J_b if use_b else None, pdot_b - J_b @ qt if use_b else None, lam_b, z, damping)
     return qt, low
+
+
+def _solve_dls3(Af: np.ndarray, r: np.ndarray, mu2: float) -> np.ndarray:
+    """Af^T (Af Af^T + mu^2 I)^-1 r for a 3-row Af (the damped least-squares solution over its columns)."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = (Af @ Af.T).tolist()
+    inv = _inv_sym3(a00 + mu2, a01, a02, a11 + mu2, a12, a22 + mu2)
+    if inv is None:
+        M = Af @ Af.T
+        M.flat[::4] += mu2
+        return Af.T @ np.linalg.solve(M, r)
+    r0, r1, r2 = r.tolist()
+    (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv
+    return Af.T @ np.array([i00 * r0 + i01 * r1 + i02 * r2, i01 * r0 + i11 * r1 + i12 * r2,
+                            i02 * r0 + i12 * r1 + i22 * r2])
 
 
 def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, damping: float,
@@ -94,7 +228,7 @@ def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, dampin
     Returns (x (n,), saturated (n,) bool: columns held at a bound).
     """
     k, n = A.shape
-    x = np.clip(np.zeros(n), lo, hi)
+    x = np.minimum(np.maximum(0.0, lo), hi)                 # clip(0, lo, hi)
     if warm is None:
         at_lo = np.zeros(n, bool)
         at_hi = np.zeros(n, bool)
@@ -102,34 +236,42 @@ def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, dampin
         at_lo = warm[0] & np.isfinite(lo)
         at_hi = warm[1] & np.isfinite(hi) & ~at_lo
         x[at_lo], x[at_hi] = lo[at_lo], hi[at_hi]
-    tol = 1e-12 * (1.0 + float(np.abs(b).max(initial=0.0)))
+    tol = 1e-12 * (1.0 + max(map(abs, b.tolist()), default=0.0))
+    hi_tol, lo_tol = hi + tol, lo - tol
     mu2 = damping * damping
     for _ in range(max_iter or 4 * n + 4):
         fixed = at_lo | at_hi
-        free = ~fixed
-        cand = x.copy()
-        if free.any():
-            Af = A[:, free]
-            M = Af @ Af.T
-            M.flat[:: k + 1] += mu2
-            r = b - A[:, fixed] @ x[fixed]
-            cand[free] = Af.T @ np.linalg.solve(M, r)
-        step = cand - x
-        over = free & ((cand > hi + tol) | (cand < lo - tol))
+        any_fixed = fixed.any()
+        if not any_fixed:
+            free = ~fixed
+            cand = (_solve_dls3(A, b, mu2) if k == 3 else _solve_dls(A, b, mu2)) if n else x.copy()
+        else:
+            free = ~fixed
+            cand = x.copy()
+            if free.any():
+                Af = A[:, free]
+                r = b - A[:, fixed] @ x[fixed]
+                cand[free] = _solve_dls3(Af, r, mu2) if k == 3 else _solve_dls(Af, r, mu2)
+        over = (cand > hi_tol) | (cand < lo_tol)
+        over &= free
         if over.any():
             # Step toward cand until the first bound (x stays feasible), then fix that column.
-            with np.errstate(divide="ignore", invalid="ignore"):
-                lim = np.where(step > 0, (hi - x) / step, (lo - x) / step)
-            lim = np.where(over, lim, np.inf)
-            j = int(np.argmin(lim))
-            alpha = min(max(float(lim[j]), 0.0), 1.0)
-            x = np.clip(x + alpha * step, lo, hi)
+            step = cand - x
+            idx = np.flatnonzero(over)
+            so = step[idx]
+            lim = np.where(so > 0, hi[idx] - x[idx], lo[idx] - x[idx]) / so
+            m = int(np.argmin(lim))
+            j = int(idx[m])
+            alpha = min(max(float(lim[m]), 0.0), 1.0)
+            x = np.minimum(np.maximum(x + alpha * step, lo), hi)
             if step[j] > 0:
                 at_hi[j], x[j] = True, hi[j]
             else:
                 at_lo[j], x[j] = True, lo[j]
             continue
-        x = np.clip(cand, lo, hi)
+        x = np.minimum(np.maximum(cand, lo), hi)
+        if not any_fixed:
+            break                                           # no multiplier to check
         g = A.T @ (A @ x - b) + mu2 * x            # gradient; KKT: g >= 0 at lo, g <= 0 at hi
         bad = np.where(at_lo, -g, 0.0) + np.where(at_hi, g, 0.0)
         j = int(np.argmax(bad))
@@ -137,6 +279,13 @@ def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, dampin
             break
         at_lo[j] = at_hi[j] = False
     return x, at_lo | at_hi
+
+
+def _solve_dls(Af, r, mu2):
+    k = Af.shape[0]
+    M = Af @ Af.T
+    M.flat[:: k + 1] += mu2
+    return Af.T @ np.linalg.solve(M, r)
 
 
 def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping=0.02,
@@ -166,22 +315,26 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
     if tip_only:
         J_b, z = None, None
     has_low = (J_b is not None and lam_b > 0.0) or z is not None
-    terms = _svd_terms(J_t, damping) if has_low else None
-    qt = (dls_pinv(J_t, damping) if terms is None else terms[0]) @ pdot_t
-    tip_ok = bool(np.all(qt >= lo) and np.all(qt <= hi))
+    G = J_t @ J_t.T
+    pinv = dls_pinv(J_t, damping, G)
+    qt = pinv @ pdot_t
+    tip_ok = bool((qt >= lo).all() and (qt <= hi).all())
     n_sat, scale, bound, ws = 0, 1.0, not tip_ok, None
     low = None
+    terms = None
+    if has_low and (tip_ok or limits == "clip"):
+        terms = (pinv, null_projector(J_t, G))
     if tip_ok and has_low:
         qt, low = task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping, _tip_terms=terms)
         q = qt + low
-        bound = not bool(np.all(q >= lo) and np.all(q <= hi))
+        bound = not bool((q >= lo).all() and (q <= hi).all())
     else:
         q = qt
     if bound:
         if limits == "clip":
             if has_low and not tip_ok:
                 q = np.add(*task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping, _tip_terms=terms))
-            q = np.clip(q, lo, hi)
+            q = np.minimum(np.maximum(q, lo), hi)
         else:
             sat = np.zeros(q.shape, bool)
             if not tip_ok:
@@ -190,8 +343,9 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
                 ws = (sat & (qt <= lo + tol), sat & (qt >= hi - tol))
             q, n_sat, scale = _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low,
                                            low if tip_ok else None)
+    res = J_t @ q - pdot_t
     return q, {"limits_bound": bound, "n_saturated": n_sat, "lower_scale": scale,
-               "tip_residual": float(np.linalg.norm(J_t @ q - pdot_t)), "warm": ws}
+               "tip_residual": math.sqrt(float(res @ res)), "warm": ws}
 
 
 def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low, low_all=None):
@@ -199,9 +353,10 @@ def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low, 
     ``low_all``: the terms already computed over all chambers (when none is saturated)."""
     n = qt.size
     if not has_low:
-        return np.clip(qt, lo, hi), int(sat.sum()), 1.0
+        return np.minimum(np.maximum(qt, lo), hi), int(sat.sum()), 1.0
     use = ~sat
-    pb = None if J_b is None else pdot_b - J_b @ qt
+    use_b = J_b is not None and lam_b > 0.0
+    pb = pdot_b - J_b @ qt if use_b else None
     scale = 1.0
     low = np.zeros(n)
     for i in range(n):
@@ -209,15 +364,17 @@ def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low, 
             low = low_all
         else:
             low = np.zeros(n)
-        if low is not low_all and use.any():
-            _, low[use] = task_priority(J_t[:, use], np.zeros(3), None if J_b is None else J_b[:, use], pb,
-                                        lam_b, None if z is None else z[use], damping)
+            if use.any():
+                # task_priority over the free chambers with a zero tip target: q_dot_t = 0 and
+                # p_b - J_b q_dot_t = pb, so only the projector of the restricted J_t is needed.
+                low[use] = _low_terms(null_projector(J_t[:, use]), J_b[:, use] if use_b else None, pb,
+                                      lam_b, None if z is None else z[use], damping)
         scale, blocked = _scale_limit(qt, low, lo, hi)
         if scale >= 1.0 or not (blocked & use).any():
             break
         use &= ~blocked
-    q = np.clip(qt + scale * low, lo, hi)
-    return q, int((~use).sum()), scale
+    q = np.minimum(np.maximum(qt + scale * low, lo), hi)
+    return q, int(n - np.count_nonzero(use)), scale
 
 
 _BLOCK_RATIO = 0.25   # a chamber that lets the lower terms act at less than this fraction is left out
@@ -227,7 +384,11 @@ def _scale_limit(qt, low, lo, hi):
     """Largest s in [0, 1] with lo <= qt + s low <= hi (qt feasible), and the mask of the chambers
     that would cut s below 0.25 (on or next to a bound and pushed out): the next pass leaves them
     where the tip task puts them."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(low > 0, (hi - qt) / low, np.where(low < 0, (lo - qt) / low, np.inf))
+    nz = np.flatnonzero(low)
+    if nz.size == 0:
+        return 1.0, np.zeros(low.shape, bool)
+    ln = low[nz]
+    ratio = np.full(low.shape, np.inf)
+    ratio[nz] = (np.where(ln > 0, hi[nz], lo[nz]) - qt[nz]) / ln
     s = float(min(1.0, max(ratio.min(), 0.0)))
     return s, ratio < _BLOCK_RATIO
