@@ -69,7 +69,18 @@ class Task:
         return dataclasses.replace(self, plant=plant)
 
     def controller_overrides(self, controller: str) -> dict:
-        return dict(self.controller.get(controller, {}))
+        """Parameter overrides for ``controller``. Sensing and redundancy settings (the parameters
+        MFI and APF share) given in ``[controller]`` apply to APF too, unless ``[controller.apf]``
+        sets them: both controllers must see the scene through the same sensor."""
+        out = dict(self.controller.get(controller, {}))
+        if controller != "mfi":
+            import dataclasses as dc
+
+            from mjsoft.navigation.params import CommonParams
+
+            shared = {f.name for f in dc.fields(CommonParams)}
+            out = {k: v for k, v in self.controller.get("mfi", {}).items() if k in shared} | out
+        return out
 
     def to_toml(self) -> str:
         """The task as a TOML file (loads back to an equal task)."""
