@@ -215,6 +215,94 @@ def _solve_dls3(Af: np.ndarray, r: np.ndarray, mu2: float) -> np.ndarray:
                             i02 * r0 + i12 * r1 + i22 * r2])
 
 
+def _box_dls3(A, b, lo, hi, mu2, max_iter, warm):
+    """:func:`box_dls` for a 3-row A in plain floats (the same steps; ~2x faster at n = 9)."""
+    a0, a1, a2 = A.tolist()
+    b0, b1, b2 = b.tolist()
+    lo_l, hi_l = lo.tolist(), hi.tolist()
+    n = len(a0)
+    x = [min(max(0.0, lo_i), hi_i) for lo_i, hi_i in zip(lo_l, hi_l)]
+    st = [0] * n                      # -1: held at lo, 1: held at hi, 0: free
+    if warm is not None:
+        for i, (wl, wh) in enumerate(zip(warm[0].tolist(), warm[1].tolist())):
+            if wl and math.isfinite(lo_l[i]):
+                st[i], x[i] = -1, lo_l[i]
+            elif wh and math.isfinite(hi_l[i]):
+                st[i], x[i] = 1, hi_l[i]
+    tol = 1e-12 * (1.0 + max(abs(b0), abs(b1), abs(b2)))
+    for _ in range(max_iter or 4 * n + 4):
+        free = [i for i in range(n) if not st[i]]
+        cand = x[:]
+        if free:
+            # Damped solve over the free columns, the saturated ones at their bounds.
+            r0, r1, r2 = b0, b1, b2
+            m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+            for i in range(n):
+                c0, c1, c2 = a0[i], a1[i], a2[i]
+                if st[i]:
+                    xi = x[i]
+                    r0 -= c0 * xi
+                    r1 -= c1 * xi
+                    r2 -= c2 * xi
+                else:
+                    m00 += c0 * c0
+                    m01 += c0 * c1
+                    m02 += c0 * c2
+                    m11 += c1 * c1
+                    m12 += c1 * c2
+                    m22 += c2 * c2
+            inv = _inv_sym3(m00 + mu2, m01, m02, m11 + mu2, m12, m22 + mu2)
+            if inv is None:
+                return None
+            (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv
+            y0 = i00 * r0 + i01 * r1 + i02 * r2
+            y1 = i01 * r0 + i11 * r1 + i12 * r2
+            y2 = i02 * r0 + i12 * r1 + i22 * r2
+            for i in free:
+                cand[i] = a0[i] * y0 + a1[i] * y1 + a2[i] * y2
+        j, first = -1, math.inf          # the first bound met on the way to cand
+        for i in free:
+            c = cand[i]
+            if c > hi_l[i] + tol:
+                lim = (hi_l[i] - x[i]) / (c - x[i])
+            elif c < lo_l[i] - tol:
+                lim = (lo_l[i] - x[i]) / (c - x[i])
+            else:
+                continue
+            if lim < first:
+                j, first = i, lim
+        if j >= 0:
+            alpha = min(max(first, 0.0), 1.0)
+            up = cand[j] - x[j] > 0
+            x = [min(max(xi + alpha * (ci - xi), lo_i), hi_i) for xi, ci, lo_i, hi_i in zip(x, cand, lo_l, hi_l)]
+            if up:
+                st[j], x[j] = 1, hi_l[j]
+            else:
+                st[j], x[j] = -1, lo_l[j]
+            continue
+        x = [min(max(c, lo_i), hi_i) for c, lo_i, hi_i in zip(cand, lo_l, hi_l)]
+        if len(free) == n:
+            break                         # no multiplier to check
+        e0, e1, e2 = -b0, -b1, -b2        # A x - b
+        for i in range(n):
+            xi = x[i]
+            e0 += a0[i] * xi
+            e1 += a1[i] * xi
+            e2 += a2[i] * xi
+        j, worst = -1, -math.inf          # KKT: gradient >= 0 at lo, <= 0 at hi
+        for i in range(n):
+            s_i = st[i]
+            if s_i:
+                g = a0[i] * e0 + a1[i] * e1 + a2[i] * e2 + mu2 * x[i]
+                bad = -g if s_i < 0 else g
+                if bad > worst:
+                    j, worst = i, bad
+        if worst <= tol:
+            break
+        st[j] = 0
+    return np.array(x), np.array([s_i != 0 for s_i in st])
+
+
 def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, damping: float,
             max_iter: int | None = None, warm: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """min |A x - b|^2 + mu^2 |x|^2 subject to lo <= x <= hi (primal active-set method).
@@ -228,6 +316,10 @@ def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, dampin
     Returns (x (n,), saturated (n,) bool: columns held at a bound).
     """
     k, n = A.shape
+    if k == 3 and n:
+        out = _box_dls3(A, b, lo, hi, damping * damping, max_iter, warm)
+        if out is not None:
+            return out
     x = np.minimum(np.maximum(0.0, lo), hi)                 # clip(0, lo, hi)
     if warm is None:
         at_lo = np.zeros(n, bool)
