@@ -66,7 +66,7 @@ def test_compare_table(tmp_path):
 def test_cli_run_json(tmp_path):
     out = tmp_path / "m.json"
     task_file = tmp_path / "short.toml"
-    task_file.write_text(tasks.load_task("plane").to_toml().replace("duration = 30.0", "duration = 0.5"))
+    task_file.write_text(_short("plane", 0.5).to_toml())
     res = subprocess.run([sys.executable, "-m", "mjsoft.cli", "run", str(task_file), "--plant", "kinematic",
                           "--controller", "apf", "--out", str(tmp_path), "--json", str(out)],
                          capture_output=True, text=True)
