@@ -228,32 +228,44 @@ def mfi_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray
     Returns:
         (F_t (3,), terms) with terms a dict of the parts F, F_a, F_gc, F_v, F_pd, l_o and flags.
     """
-    r_g = p_g - p
-    dist_g = norm(r_g)
-    l_a, speed = direction(v, r_g)          # (17)'s d; also l_a of (7)-(10) at zero speed
+    p0, p1, p2 = _f3(p)
+    v = _f3(v)
+    g0, g1, g2 = _f3(p_g)
+    r_g = (g0 - p0, g1 - p1, g2 - p2)
+    dist_g = math.sqrt(r_g[0] * r_g[0] + r_g[1] * r_g[1] + r_g[2] * r_g[2])
+    speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])     # (17)'s d; also l_a of (7)-(10)
+    l_a = (v[0] / speed, v[1] / speed, v[2] / speed) if speed > 1e-9 else _unit_f(*r_g)[0]
     F = F_a = l_o = None
     r = math.inf
     if r_o is not None:
-        n, r = unit(r_o)
+        n, r = _unit_f(*_f3(r_o))
         if r > 0.0 and (r < prm.r_l or r < prm.r_b):
-            l_o = artificial_current(l_a, n, prm.head_on_sin, r_g)           # (7) + head-on rule
+            l_o = _current_f(l_a, n, prm.head_on_sin, r_g)                  # (7) + head-on rule
             # Boundary following (8)-(9) with the tip's xy projection when l_o points up (Sec. IV);
             # the avoidance (10) keeps the unprojected current so it always points away.
-            l_ob = l_o if prm.tip_current_xy == "never" else project_xy(l_o, prm.tip_current_xy == "up")
-            F = boundary_field(l_a, l_ob, prm.c, boundary_gain(r, speed, prm.r_l))
-            F_a = avoidance_field(l_a, n, l_o, avoidance_gain(r, prm.c_perp, prm.r_b))
-    F_o = (F + F_a) if F is not None else np.zeros(3)                        # (12)
+            l_ob = l_o
+            if prm.tip_current_xy == "always" or (prm.tip_current_xy == "up" and l_o[2] > 0.0):
+                l_ob = (l_o[0], l_o[1], 0.0)
+            F = _boundary_f(l_a, l_ob, prm.c * boundary_gain(r, speed, prm.r_l))
+            f = avoidance_gain(r, prm.c_perp, prm.r_b)
+            dn = l_a[0] * n[0] + l_a[1] * n[1] + l_a[2] * n[2]
+            do = l_a[0] * l_o[0] + l_a[1] * l_o[1] + l_a[2] * l_o[2]
+            F_a = tuple(f * (dn * l_o[i] - do * n[i]) for i in range(3))
+    F_o = tuple(F[i] + F_a[i] for i in range(3)) if F is not None else (0.0, 0.0, 0.0)  # (12)
     if dist_g >= prm.r_gl:
-        F_gc = geometric_control(v, r_g, np.asarray(prm.r_ref), prm.K_omega)
-        F_v = speed_control(speed, l_a, prm.v_d, prm.K_v)
-        F_t = F_o + F_gc + F_v
+        F_gc = _geometric_control_f(v, r_g, prm.r_ref, prm.K_omega)
+        k = -prm.K_v * (speed - prm.v_d)
+        F_v = (k * l_a[0], k * l_a[1], k * l_a[2])
+        F_t = tuple(F_o[i] + F_gc[i] + F_v[i] for i in range(3))
         F_pd = None
     else:
         F_gc = F_v = None
-        F_pd = pd_field(p, p_g, v, prm.K_P, prm.K_D)
-        F_t = F_o + F_pd
-    return F_t, {"F": F, "F_a": F_a, "F_gc": F_gc, "F_v": F_v, "F_pd": F_pd, "l_o": l_o,
-                 "r_tip": r, "pd": F_pd is not None}
+        K_P, K_D = prm.K_P, prm.K_D
+        F_pd = (-K_P * (p0 - g0) - K_D * v[0], -K_P * (p1 - g1) - K_D * v[1], -K_P * (p2 - g2) - K_D * v[2])
+        F_t = tuple(F_o[i] + F_pd[i] for i in range(3))
+    arr = _arr_or_none
+    return np.array(F_t), {"F": arr(F), "F_a": arr(F_a), "F_gc": arr(F_gc), "F_v": arr(F_v),
+                           "F_pd": arr(F_pd), "l_o": arr(l_o), "r_tip": r, "pd": F_pd is not None}
 
 
 def body_weights(p_a: np.ndarray, r_o: np.ndarray, l_o: np.ndarray, p: np.ndarray, p_g: np.ndarray,
@@ -282,16 +294,29 @@ def mfi_body_field(p_a: np.ndarray, v_b: np.ndarray, r_o: np.ndarray, p: np.ndar
     current projected into the xy plane always (Sec. IV); at zero speed F = 0 (f = v/r = 0).
     Returns (F_ob (3,), terms dict).
     """
-    n, r = unit(r_o)
-    F_b = -avoidance_gain(r, prm.c_perp, prm.r_b) * n
-    u, speed = unit(v_b)
-    l_o = np.zeros(3)
-    F = np.zeros(3)
+    a0, a1, a2 = _f3(p_a)
+    o = _f3(r_o)
+    n, r = _unit_f(*o)
+    k = -avoidance_gain(r, prm.c_perp, prm.r_b)
+    F_b = (k * n[0], k * n[1], k * n[2])
+    u, speed = _unit_f(*_f3(v_b))
+    l_o = F = (0.0, 0.0, 0.0)
+    g0, g1, g2 = _f3(p_g)
+    r_ag = (g0 - a0, g1 - a1, g2 - a2)
     if speed > 1e-9:
-        l_o = project_xy(artificial_current(u, n, prm.head_on_sin, p_g - p_a), False)
-        F = boundary_field(u, l_o, prm.c, boundary_gain(r, speed, prm.r_l))
-    w_a, w_b, w_c, w_tot = body_weights(p_a, r_o, l_o, p, p_g, prm.r_l)
-    return w_tot * F + F_b, {"F_b": F_b, "F_body": F, "w": (w_a, w_b, w_c), "w_tot": w_tot}
+        l_o = _current_f(u, n, prm.head_on_sin, r_ag)
+        l_o = (l_o[0], l_o[1], 0.0)                                    # projected into xy, always
+        F = _boundary_f(u, l_o, prm.c * boundary_gain(r, speed, prm.r_l))
+    # Eq. (19) and the 2-of-3 rule, as body_weights.
+    p0, p1, p2 = _f3(p)
+    w_a = int(r_ag[0] * o[0] + r_ag[1] * o[1] + r_ag[2] * o[2] >= 0.0)
+    w_b = int(math.sqrt(l_o[0] * l_o[0] + l_o[1] * l_o[1] + l_o[2] * l_o[2]) > _EPS
+              and r_ag[0] * l_o[0] + r_ag[1] * l_o[1] + r_ag[2] * l_o[2] >= 0.0)
+    d0, d1, d2 = p0 - g0, p1 - g1, p2 - g2
+    w_c = int(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) >= prm.r_l)
+    w_tot = int(w_a + w_b + w_c >= 2)
+    F_ob = np.array([w_tot * F[0] + F_b[0], w_tot * F[1] + F_b[1], w_tot * F[2] + F_b[2]])
+    return F_ob, {"F_b": np.array(F_b), "F_body": np.array(F), "w": (w_a, w_b, w_c), "w_tot": w_tot}
 
 
 # --- APF baseline (Ataka et al., ICRA 2016) --------------------------------------------------------
@@ -305,21 +330,33 @@ def apf_repulsion_gain(rho: float, eta: float, rho0: float) -> float:
 
 def apf_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray | None, prm) -> tuple:
     """APF tip field: -K_att (p - p_g) - K_damp v + repulsion from the sensed point. Returns (F, terms)."""
-    F_att = -prm.K_att * (p - p_g) - prm.K_damp * v
-    F_rep = np.zeros(3)
+    p0, p1, p2 = _f3(p)
+    v0, v1, v2 = _f3(v)
+    g0, g1, g2 = _f3(p_g)
+    K, D = prm.K_att, prm.K_damp
+    F_att = (-K * (p0 - g0) - D * v0, -K * (p1 - g1) - D * v1, -K * (p2 - g2) - D * v2)
+    F_rep = (0.0, 0.0, 0.0)
     r = math.inf
     if r_o is not None:
-        r = norm(r_o)
+        o0, o1, o2 = _f3(r_o)
+        r = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
         if r > 0.0:
-            F_rep = repulsion(r_o, apf_repulsion_gain(r, prm.eta, prm.rho0))
-    return F_att + F_rep, {"F_att": F_att, "F_rep": F_rep, "r_tip": r}
+            n = _unit_f(o0, o1, o2)[0]
+            k = -apf_repulsion_gain(r, prm.eta, prm.rho0)
+            F_rep = (k * n[0], k * n[1], k * n[2])
+    return np.array([F_att[0] + F_rep[0], F_att[1] + F_rep[1], F_att[2] + F_rep[2]]), \
+        {"F_att": np.array(F_att), "F_rep": np.array(F_rep), "r_tip": r}
 
 
 def apf_body_field(p_a: np.ndarray, v_b: np.ndarray, r_o: np.ndarray, p: np.ndarray, p_g: np.ndarray,
                    prm) -> tuple:
     """APF active-point field: repulsion - K_damp v_b. Returns (F, terms)."""
-    F_rep = repulsion(r_o, apf_repulsion_gain(norm(r_o), prm.eta, prm.rho0))
-    return F_rep - prm.K_damp * v_b, {"F_b": F_rep}
+    n, r = _unit_f(*_f3(r_o))
+    k = -apf_repulsion_gain(r, prm.eta, prm.rho0)
+    b0, b1, b2 = _f3(v_b)
+    D = prm.K_damp
+    F_rep = (k * n[0], k * n[1], k * n[2])
+    return np.array([F_rep[0] - D * b0, F_rep[1] - D * b1, F_rep[2] - D * b2]), {"F_b": np.array(F_rep)}
 
 
 # --- Sec. IV: velocity integration -----------------------------------------------------------------
@@ -331,23 +368,141 @@ def integrate_velocity(v: np.ndarray, F: np.ndarray, dt: float, F_max: float, v_
     the angle |F_perp| dt / |p_dot| (at most pi/2 per step) instead of adding to it: explicit Euler
     grows the speed as |v + F_perp dt|^2 = v^2 + |F_perp|^2 dt^2 (mfi_notes item 10).
     """
-    f = norm(F)
+    return np.array(_integrate_f(_f3(v), _f3(F), dt, F_max, v_max, preserve_speed))
+
+
+# --- the same fields in plain floats (the policies' hot path) -----------------------------------------
+# A numpy call costs ~1 us on 3-vectors, the float arithmetic of a whole 3-vector operation less. These
+# mirror the numpy definitions above operation by operation (same formulas, same branches and
+# thresholds; rare branches call the numpy functions themselves) and return numpy arrays.
+def _f3(v) -> list:
+    """A 3-vector as a list of Python floats."""
+    if type(v) is np.ndarray:
+        return v.tolist()
+    a, b, c = v
+    return [float(a), float(b), float(c)]
+
+
+def _unit_f(x, y, z):
+    """:func:`unit` on floats: ((x, y, z) / s, s), or ((0, 0, 0), 0) when s <= 1e-12."""
+    s = math.sqrt(x * x + y * y + z * z)
+    if s <= _EPS:
+        return (0.0, 0.0, 0.0), 0.0
+    return (x / s, y / s, z / s), s
+
+
+def _rotation_to_f(r, u, hint):
+    """:func:`rotation_to` on float triples, as rows; None for the antiparallel rule (rare)."""
+    r0, r1, r2 = r
+    u0, u1, u2 = u
+    c = r0 * u0 + r1 * u1 + r2 * u2
+    w0, w1, w2 = r1 * u2 - r2 * u1, r2 * u0 - r0 * u2, r0 * u1 - r1 * u0
+    if c >= 0.0:
+        d = 1.0 + c                   # I + hat(w) + hat(w)^2 / (1 + cos phi)
+        return (1.0 + (-w2 * w2 - w1 * w1) / d, -w2 + (w1 * w0) / d, w1 + (w2 * w0) / d,
+                w2 + (w0 * w1) / d, 1.0 + (-w2 * w2 - w0 * w0) / d, -w0 + (w2 * w1) / d,
+                -w1 + (w0 * w2) / d, w0 + (w1 * w2) / d, 1.0 + (-w1 * w1 - w0 * w0) / d)
+    (h0, h1, h2), sw = _unit_f(w0, w1, w2)
+    if not sw > _ANTI_EPS:
+        return None
+    k = 1.0 - c                       # I + hat(w) + (1 - cos phi)(w_hat w_hat^T - I)
+    return (1.0 + k * (h0 * h0 - 1.0), -w2 + k * (h0 * h1), w1 + k * (h0 * h2),
+            w2 + k * (h1 * h0), 1.0 + k * (h1 * h1 - 1.0), -w0 + k * (h1 * h2),
+            -w1 + k * (h2 * h0), w0 + k * (h2 * h1), 1.0 + k * (h2 * h2 - 1.0))
+
+
+def _geometric_control_f(v, r_g, r_ref, K_omega, v_eps=1e-9):
+    """:func:`geometric_control` on float triples (falls back to it in the rare branches)."""
+    u, speed = _unit_f(*v)
+    g, dist = _unit_f(*r_g)
+    if speed <= v_eps or dist == 0.0:
+        return (0.0, 0.0, 0.0)
+    Rv = _rotation_to_f(r_ref, u, g)
+    Rg = _rotation_to_f(r_ref, g, u)
+    if Rv is not None and Rg is not None:
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = Rg
+        b00, b01, b02, b10, b11, b12, b20, b21, b22 = Rv
+        # M = R_g^T R_v: only its skew part and trace enter so3_log.
+        m00 = a00 * b00 + a10 * b10 + a20 * b20
+        m11 = a01 * b01 + a11 * b11 + a21 * b21
+        m22 = a02 * b02 + a12 * b12 + a22 * b22
+        m01 = a00 * b01 + a10 * b11 + a20 * b21
+        m02 = a00 * b02 + a10 * b12 + a20 * b22
+        m10 = a01 * b00 + a11 * b10 + a21 * b20
+        m12 = a01 * b02 + a11 * b12 + a21 * b22
+        m20 = a02 * b00 + a12 * b10 + a22 * b20
+        m21 = a02 * b01 + a12 * b11 + a22 * b21
+        s0, s1, s2 = m21 - m12, m02 - m20, m10 - m01          # vee(M - M^T) = 2 sin(beta) a
+        sin2 = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+        beta = math.atan2(sin2, m00 + m11 + m22 - 1.0)
+        if beta < 1e-4:
+            k = 0.5 + beta * beta / 12.0
+        elif math.pi - beta > _PI_EPS:
+            k = beta / sin2
+        else:
+            k = None
+        if k is not None:
+            w0, w1, w2 = -K_omega * (k * s0), -K_omega * (k * s1), -K_omega * (k * s2)   # w_g
+            x0 = a00 * w0 + a01 * w1 + a02 * w2                   # w_ref = R_g w_g
+            x1 = a10 * w0 + a11 * w1 + a12 * w2
+            x2 = a20 * w0 + a21 * w1 + a22 * w2
+            v0, v1, v2 = v
+            return (x1 * v2 - x2 * v1, x2 * v0 - x0 * v2, x0 * v1 - x1 * v0)
+    return tuple(geometric_control(np.array(v), np.array(r_g), np.array(r_ref), K_omega, v_eps).tolist())
+
+
+def _current_f(l_a, n, head_on_sin, hint):
+    """:func:`artificial_current` on float triples."""
+    a0, a1, a2 = l_a
+    n0, n1, n2 = n
+    d = a0 * n0 + a1 * n1 + a2 * n2
+    o0, o1, o2 = a0 - d * n0, a1 - d * n1, a2 - d * n2
+    s = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+    if s >= head_on_sin:
+        return (o0, o1, o2)
+    if s > 1e-9:
+        t = (o0 / s, o1 / s, o2 / s)
+    else:
+        t = perpendicular(np.array(n), None if hint is None else np.array(hint)).tolist()
+    return (head_on_sin * t[0], head_on_sin * t[1], head_on_sin * t[2])
+
+
+def _boundary_f(l_a, l_o, cf):
+    """:func:`boundary_field` on float triples, cf = c f."""
+    a0, a1, a2 = l_a
+    o0, o1, o2 = l_o
+    d = a0 * o0 + a1 * o1 + a2 * o2
+    return (cf * (o0 - d * a0), cf * (o1 - d * a1), cf * (o2 - d * a2))
+
+
+def _integrate_f(v, F, dt, F_max, v_max, preserve_speed):
+    """:func:`integrate_velocity` on float triples; returns a float triple."""
+    F0, F1, F2 = F
+    f = math.sqrt(F0 * F0 + F1 * F1 + F2 * F2)
     if f > F_max:
-        F = F * (F_max / f)
-    s = norm(v)
+        k = F_max / f
+        F0, F1, F2 = F0 * k, F1 * k, F2 * k
+    v0, v1, v2 = v
+    s = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    done = False
     if preserve_speed and s > 1e-9:
-        u = v / s
-        fpar = float(F @ u)
-        F_perp = F - fpar * u
-        e, fp = unit(F_perp)
+        u0, u1, u2 = v0 / s, v1 / s, v2 / s
+        fpar = F0 * u0 + F1 * u1 + F2 * u2
+        (e0, e1, e2), fp = _unit_f(F0 - fpar * u0, F1 - fpar * u1, F2 - fpar * u2)
         if fp > 0.0:
             a = min(fp * dt / s, 0.5 * math.pi)
-            v_new = s * (math.cos(a) * u + math.sin(a) * e) + (fpar * dt) * u
-        else:
-            v_new = v + F * dt
-    else:
-        v_new = v + F * dt
-    sn = norm(v_new)
+            ca, sa, fd = math.cos(a), math.sin(a), fpar * dt
+            n0, n1, n2 = s * (ca * u0 + sa * e0) + fd * u0, s * (ca * u1 + sa * e1) + fd * u1, \
+                s * (ca * u2 + sa * e2) + fd * u2
+            done = True
+    if not done:
+        n0, n1, n2 = v0 + F0 * dt, v1 + F1 * dt, v2 + F2 * dt
+    sn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
     if sn > v_max:
-        v_new = v_new * (v_max / sn)
-    return v_new
+        k = v_max / sn
+        return (n0 * k, n1 * k, n2 * k)
+    return (n0, n1, n2)
+
+
+def _arr_or_none(t):
+    return None if t is None else np.array(t)
