@@ -114,24 +114,30 @@ class ReactivePolicy:
         valid = np.asarray(obs["sensed_valid"], float) > 0.5
         body = np.asarray(obs["body_points"], float)
 
-        # Reactive sensing: only the closest points, only inside r_l2 (Sec. V).
+        # Reactive sensing: only the closest points, only inside r_l2 (Sec. V). Plain floats: a numpy
+        # call costs more than the arithmetic on these few 3-vectors.
+        sl = sensed.tolist()
+        vl = valid.tolist()
         r_o_tip = None
-        if valid[0]:
-            d = sensed[0] - p
-            if float(d @ d) < prm.r_l2 * prm.r_l2:
-                r_o_tip = d
+        if vl[0]:
+            (s0, s1, s2), (p0, p1, p2) = sl[0], p.tolist()
+            d0, d1, d2 = s0 - p0, s1 - p1, s2 - p2
+            if d0 * d0 + d1 * d1 + d2 * d2 < prm.r_l2 * prm.r_l2:
+                r_o_tip = np.array([d0, d1, d2])
         k, r_body = -1, math.inf
-        vb = valid[1:]
-        if vb.any():
-            d = sensed[1:] - body
-            r2 = np.einsum("ij,ij->i", d, d)
-            r2 = np.where(vb, r2, np.inf)
-            k = int(np.argmin(r2))
-            r_body = math.sqrt(r2[k])
-            if r_body >= prm.r_l2:
-                k, r_body = -1, math.inf
-        if self.tip_only:
-            k, r_body = -1, math.inf
+        if not self.tip_only and any(vl[1:]):
+            best = math.inf
+            for i, b in enumerate(body.tolist()):
+                if vl[i + 1]:
+                    s0, s1, s2 = sl[i + 1]
+                    d0, d1, d2 = s0 - b[0], s1 - b[1], s2 - b[2]
+                    r2 = d0 * d0 + d1 * d1 + d2 * d2
+                    if r2 < best:                 # the first of equal minima, as argmin
+                        k, best = i, r2
+            if k >= 0:
+                r_body = math.sqrt(best)
+                if r_body >= prm.r_l2:
+                    k, r_body = -1, math.inf
 
         # Jacobians at the commanded q: tip and, if any, the active point (one batched call).
         base_xy = q[:2] if self._off else None
@@ -167,10 +173,12 @@ class ReactivePolicy:
         z = None
         if not self.tip_only:
             zdot = -prm.K_Dz * self._qdot
-            zdot[self._off:] -= prm.K_pz_norm * (q[self._off:] - self._l_mid)
             if self._off:
+                zdot[self._off:] -= prm.K_pz_norm * (q[self._off:] - self._l_mid)
                 zdot[:2] -= prm.K_pz0_norm * (q[:2] - p[:2])
-            self._z = np.clip(self._z + zdot * dt, -prm.z_max, prm.z_max)
+            else:
+                zdot -= prm.K_pz_norm * (q - self._l_mid)
+            self._z = np.minimum(np.maximum(self._z + zdot * dt, -prm.z_max), prm.z_max)   # clip
             z = self._z
 
         # Eqs. (22)-(24), limit-aware: q + q_dot dt stays inside [q_min, q_max].
@@ -190,13 +198,13 @@ class ReactivePolicy:
             excess = float(g @ qdot) - prm.K_guard * max(r_body - prm.r_guard, 0.0)
             gg = float(g @ g)
             if excess > 0.0 and gg > 0.0:
-                qdot = np.clip(qdot - (excess / gg) * g, lo, hi)
+                qdot = np.minimum(np.maximum(qdot - (excess / gg) * g, lo), hi)     # clip
                 guard = excess
         rinfo["guard"] = guard
-        if not np.all(np.isfinite(qdot)):
+        if not np.isfinite(qdot).all():
             qdot = np.zeros(self.n)
             rinfo["non_finite"] = True
-        q_new = np.clip(q + qdot * dt, self._q_lo, self._q_hi)
+        q_new = np.minimum(np.maximum(q + qdot * dt, self._q_lo), self._q_hi)        # clip
         self._qdot = (q_new - q) / dt
         self._q = q_new
         self.last_info = {**terms, **bterms, "F_t": F_t, "v_tip": self._v_t.copy(), "v_body": pdot_b,

@@ -118,7 +118,7 @@ def _svd_projector(J: np.ndarray) -> np.ndarray:
     return N
 
 
-def null_projector(J: np.ndarray, _JJt=None) -> np.ndarray:
+def null_projector(J: np.ndarray, _JJt=None, _zero=None) -> np.ndarray:
     """The exact null-space projector I - V_r V_r^T of J (k, n) (V_r: the right singular vectors of
     the r singular values above 1e-10 of the largest), shape (n, n).
 
@@ -127,6 +127,7 @@ def null_projector(J: np.ndarray, _JJt=None) -> np.ndarray:
     r = n; for n > 3, I - Q^T Q with Q the orthonormal rows from two Cholesky-QR passes of J
     (Q = L2^-1 L1^-1 J, the same row space; the second pass restores the orthogonality the first
     loses to the condition number). Otherwise from the SVD (:func:`_svd_projector`).
+    ``_zero``: what to return instead of that exact zero (n, n) matrix (a caller's shortcut).
     """
     k, n = J.shape
     if k == 3 and n > 0:
@@ -135,7 +136,7 @@ def null_projector(J: np.ndarray, _JJt=None) -> np.ndarray:
             Li = _chol_inv3(G, _RANK_TOL)
             if Li is not None:
                 if n == 3:
-                    return np.zeros((3, 3))
+                    return np.zeros((3, 3)) if _zero is None else _zero
                 Q = np.array(Li) @ J
                 Li = _chol_inv3((Q @ Q.T).tolist(), _RANK_TOL)
                 if Li is not None:
@@ -147,12 +148,12 @@ def null_projector(J: np.ndarray, _JJt=None) -> np.ndarray:
         elif n == 1:
             c0, c1, c2 = J[:, 0].tolist()
             if c0 * c0 + c1 * c1 + c2 * c2 > 0.0:
-                return np.zeros((1, 1))
+                return np.zeros((1, 1)) if _zero is None else _zero
         else:
             (h00, h01), (_, h11) = (J.T @ J).tolist()
             tr = h00 + h11
             if h00 > 0.0 and h11 > 0.0 and h00 * h11 - h01 * h01 > _RANK_TOL * tr * tr:
-                return np.zeros((2, 2))
+                return np.zeros((2, 2)) if _zero is None else _zero
     return _svd_projector(J)
 
 
@@ -459,8 +460,12 @@ def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low, 
             if use.any():
                 # task_priority over the free chambers with a zero tip target: q_dot_t = 0 and
                 # p_b - J_b q_dot_t = pb, so only the projector of the restricted J_t is needed.
-                low[use] = _low_terms(null_projector(J_t[:, use]), J_b[:, use] if use_b else None, pb,
-                                      lam_b, None if z is None else z[use], damping)
+                # A zero projector (as many free chambers as the tip task has rows, or fewer) leaves
+                # these terms exactly zero.
+                N = null_projector(J_t[:, use], _zero=False)
+                if N is not False:
+                    low[use] = _low_terms(N, J_b[:, use] if use_b else None, pb, lam_b,
+                                          None if z is None else z[use], damping)
         scale, blocked = _scale_limit(qt, low, lo, hi)
         if scale >= 1.0 or not (blocked & use).any():
             break
