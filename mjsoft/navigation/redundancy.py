@@ -48,6 +48,11 @@ def _inv_sym3(a00, a01, a02, a11, a12, a22):
     return [[c00 * s, c01, c02], [c01, (a00 * a22 - a02 * a02) * s, c12], [c02, c12, (a00 * a11 - a01 * a01) * s]]
 
 
+def _sym3(g, mu2):
+    """The six entries of g + mu2 I for a symmetric 3x3 g (nested list), as :func:`_inv_sym3` takes them."""
+    return g[0][0] + mu2, g[0][1], g[0][2], g[1][1] + mu2, g[1][2], g[2][2] + mu2
+
+
 def _chol_inv3(g, tol):
     """L^-1 of the Cholesky factor G = L L^T of a symmetric 3x3 G (nested list), or None when G is
     not positive definite with det(G) > tol tr(G)^3 (then lambda_min / lambda_max > tol)."""
@@ -172,11 +177,29 @@ def _low_terms(N_t, J_b, pb, lam_b, z, damping):
     n = N_t.shape[0]
     if J_b is not None and lam_b > 0.0:
         Jtil = J_b @ N_t
-        Jtil_pinv = dls_pinv(Jtil, damping)
-        low = lam_b * (Jtil_pinv @ pb)                            # (22) q_dot_b
-        if z is not None:
-            Nz = z - Jtil_pinv @ (Jtil @ z)                       # (I - Jt~^+ Jt~) z, damped (lowest task)
-            low += N_t @ (lam_b * Nz + (1.0 - lam_b) * z)         # (22) q_dot_c1 + (23) q_dot_c2
+        # Jt~^+ x = Jt~^T (Jt~ Jt~^T + mu^2 I)^-1 x (dls_pinv), applied to pb and to Jt~ z at once.
+        G = Jtil @ Jtil.T
+        inv = _inv_sym3(*_sym3(G.tolist(), damping * damping)) if G.shape == (3, 3) else None
+        if inv is None:
+            Jtil_pinv = dls_pinv(Jtil, damping)
+            low = lam_b * (Jtil_pinv @ pb)                        # (22) q_dot_b
+            if z is not None:
+                Nz = z - Jtil_pinv @ (Jtil @ z)                   # (I - Jt~^+ Jt~) z, damped (lowest task)
+                low += N_t @ (lam_b * Nz + (1.0 - lam_b) * z)     # (22) q_dot_c1 + (23) q_dot_c2
+            return low
+        (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv
+        b0, b1, b2 = pb.tolist()
+        if z is None:
+            y = [i00 * b0 + i01 * b1 + i02 * b2, i01 * b0 + i11 * b1 + i12 * b2, i02 * b0 + i12 * b1 + i22 * b2]
+            return lam_b * (Jtil.T @ np.array(y))                 # (22) q_dot_b
+        c0, c1, c2 = (Jtil @ z).tolist()
+        Y = np.array([[i00 * b0 + i01 * b1 + i02 * b2, i00 * c0 + i01 * c1 + i02 * c2],
+                      [i01 * b0 + i11 * b1 + i12 * b2, i01 * c0 + i11 * c1 + i12 * c2],
+                      [i02 * b0 + i12 * b1 + i22 * b2, i02 * c0 + i12 * c1 + i22 * c2]])
+        T = Jtil.T @ Y                                            # [Jt~^+ pb, Jt~^+ Jt~ z]
+        low = lam_b * T[:, 0]                                     # (22) q_dot_b
+        Nz = z - T[:, 1]                                          # (I - Jt~^+ Jt~) z, damped (lowest task)
+        low += N_t @ (lam_b * Nz + (1.0 - lam_b) * z)             # (22) q_dot_c1 + (23) q_dot_c2
         return low
     if z is not None:
         return N_t @ z                                            # (23) q_dot_c2, lam_c2 = 1
@@ -481,11 +504,7 @@ def _scale_limit(qt, low, lo, hi):
     """Largest s in [0, 1] with lo <= qt + s low <= hi (qt feasible), and the mask of the chambers
     that would cut s below 0.25 (on or next to a bound and pushed out): the next pass leaves them
     where the tip task puts them."""
-    nz = np.flatnonzero(low)
-    if nz.size == 0:
-        return 1.0, np.zeros(low.shape, bool)
-    ln = low[nz]
-    ratio = np.full(low.shape, np.inf)
-    ratio[nz] = (np.where(ln > 0, hi[nz], lo[nz]) - qt[nz]) / ln
-    s = float(min(1.0, max(ratio.min(), 0.0)))
-    return s, ratio < _BLOCK_RATIO
+    ratio = [(h - q) / d if d > 0 else ((lo_i - q) / d if d < 0 else math.inf)
+             for q, d, lo_i, h in zip(qt.tolist(), low.tolist(), lo.tolist(), hi.tolist())]
+    s = float(min(1.0, max(min(ratio, default=math.inf), 0.0)))
+    return s, np.array([x < _BLOCK_RATIO for x in ratio], bool)
