@@ -431,17 +431,26 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
     if tip_only:
         J_b, z = None, None
     has_low = (J_b is not None and lam_b > 0.0) or z is not None
+    use_b = J_b is not None and lam_b > 0.0
     G = J_t @ J_t.T
-    pinv = dls_pinv(J_t, damping, G)
-    qt = pinv @ pdot_t
+    inv = _inv_sym3(*_sym3(G.tolist(), damping * damping)) if G.shape == (3, 3) else None
+    if inv is None:
+        qt = dls_pinv(J_t, damping, G) @ pdot_t
+    else:                                     # J_t^+ p_t = J_t^T ((J_t J_t^T + mu^2 I)^-1 p_t)
+        (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv
+        b0, b1, b2 = pdot_t.tolist()
+        qt = J_t.T @ np.array([i00 * b0 + i01 * b1 + i02 * b2, i01 * b0 + i11 * b1 + i12 * b2,
+                               i02 * b0 + i12 * b1 + i22 * b2])
     tip_ok = bool((qt >= lo).all() and (qt <= hi).all())
     n_sat, scale, bound, ws = 0, 1.0, not tip_ok, None
     low = None
-    terms = None
-    if has_low and (tip_ok or limits == "clip"):
-        terms = (pinv, null_projector(J_t, G))
+
+    def lower_all():                          # (22)-(23) over all chambers: task_priority's low
+        return _low_terms(null_projector(J_t, G), J_b if use_b else None,
+                          pdot_b - J_b @ qt if use_b else None, lam_b, z, damping)
+
     if tip_ok and has_low:
-        qt, low = task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping, _tip_terms=terms)
+        low = lower_all()
         q = qt + low
         bound = not bool((q >= lo).all() and (q <= hi).all())
     else:
@@ -449,7 +458,7 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
     if bound:
         if limits == "clip":
             if has_low and not tip_ok:
-                q = np.add(*task_priority(J_t, pdot_t, J_b, pdot_b, lam_b, z, damping, _tip_terms=terms))
+                q = qt + lower_all()
             q = np.minimum(np.maximum(q, lo), hi)
         else:
             sat = np.zeros(q.shape, bool)
