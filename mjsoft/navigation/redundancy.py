@@ -54,8 +54,9 @@ def _sym3(g, mu2):
 
 
 def _chol_inv3(g, tol):
-    """L^-1 of the Cholesky factor G = L L^T of a symmetric 3x3 G (nested list), or None when G is
-    not positive definite with det(G) > tol tr(G)^3 (then lambda_min / lambda_max > tol)."""
+    """(L^-1, det(G) / tr(G)^3) of the Cholesky factor G = L L^T of a symmetric 3x3 G (nested list),
+    or None when G is not positive definite with det(G) > tol tr(G)^3 (then lambda_min / lambda_max
+    >= det(G) / tr(G)^3 > tol)."""
     a00 = g[0][0]
     if not a00 > 0.0:
         return None
@@ -69,12 +70,13 @@ def _chol_inv3(g, tol):
     l21 = (g[2][1] - l20 * l10) / l11
     d2 = g[2][2] - l20 * l20 - l21 * l21
     tr = a00 + g[1][1] + g[2][2]
-    if not (d2 > 0.0 and a00 * d1 * d2 > tol * tr * tr * tr):
+    tr3 = tr * tr * tr
+    if not (d2 > 0.0 and a00 * d1 * d2 > tol * tr3):
         return None
     l22 = math.sqrt(d2)
     i00, i11, i22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
     return [[i00, 0.0, 0.0], [-l10 * i00 * i11, i11, 0.0],
-            [(l10 * l21 - l11 * l20) * i00 * i11 * i22, -l21 * i11 * i22, i22]]
+            [(l10 * l21 - l11 * l20) * i00 * i11 * i22, -l21 * i11 * i22, i22]], a00 * d1 * d2 / tr3
 
 
 def dls_pinv(J: np.ndarray, damping: float, _JJt=None) -> np.ndarray:
@@ -93,6 +95,7 @@ def dls_pinv(J: np.ndarray, damping: float, _JJt=None) -> np.ndarray:
 
 
 _RANK_TOL = 1e-10     # fast projector only when lambda_min/lambda_max of the Gram matrix exceeds this
+_ONE_PASS_TOL = 1e-3  # and one Cholesky-QR pass when it exceeds this (orthogonality error ~ 1e3 eps)
 
 
 def _svd_terms(J: np.ndarray, damping: float) -> tuple[np.ndarray, np.ndarray]:
@@ -129,23 +132,25 @@ def null_projector(J: np.ndarray, _JJt=None, _zero=None) -> np.ndarray:
 
     For a 3-row J of full rank r = min(3, n) with a well-conditioned Gram matrix (lambda_min /
     lambda_max > 1e-10, so rank r by the SVD's count too) it is computed without an SVD: zero when
-    r = n; for n > 3, I - Q^T Q with Q the orthonormal rows from two Cholesky-QR passes of J
-    (Q = L2^-1 L1^-1 J, the same row space; the second pass restores the orthogonality the first
-    loses to the condition number). Otherwise from the SVD (:func:`_svd_projector`).
+    r = n; for n > 3, I - Q^T Q with Q the orthonormal rows from Cholesky-QR of J (Q = L^-1 J,
+    the same row space; a second pass Q <- L2^-1 Q restores the orthogonality the first loses to the
+    condition number, unless lambda_min/lambda_max > 1e-3 where that loss is below ~1e-13).
+    Otherwise from the SVD (:func:`_svd_projector`).
     ``_zero``: what to return instead of that exact zero (n, n) matrix (a caller's shortcut).
     """
     k, n = J.shape
     if k == 3 and n > 0:
         if n >= 3:
             G = (J @ J.T if _JJt is None else _JJt).tolist()
-            Li = _chol_inv3(G, _RANK_TOL)
-            if Li is not None:
+            ch = _chol_inv3(G, _RANK_TOL)
+            if ch is not None:
                 if n == 3:
                     return np.zeros((3, 3)) if _zero is None else _zero
-                Q = np.array(Li) @ J
-                Li = _chol_inv3((Q @ Q.T).tolist(), _RANK_TOL)
-                if Li is not None:
-                    Q = np.array(Li) @ Q
+                Q = np.array(ch[0]) @ J
+                if ch[1] <= _ONE_PASS_TOL:                        # not well conditioned: second pass
+                    ch = _chol_inv3((Q @ Q.T).tolist(), _RANK_TOL)
+                    Q = None if ch is None else np.array(ch[0]) @ Q
+                if Q is not None:
                     N = Q.T @ Q
                     np.negative(N, out=N)
                     N.flat[:: n + 1] += 1.0
