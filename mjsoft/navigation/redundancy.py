@@ -32,51 +32,64 @@ def blend_weight(r: float, r_l1: float, r_l2: float) -> float:
 
 
 # --- 3x3 helpers in plain floats (a numpy call costs ~1 us; LAPACK's solve ~5 us at this size) ------
-def _inv_sym3(a00, a01, a02, a11, a12, a22):
-    """Inverse of the symmetric 3x3 matrix [[a00, a01, a02], [., a11, a12], [., ., a22]] (cofactors),
-    as a nested list; None when it is singular."""
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    if not det != 0.0 or not math.isfinite(det):
+def _chol3(a00, a01, a02, a11, a12, a22):
+    """Cholesky factor (l00, l10, l20, l11, l21, l22) of the symmetric 3x3 matrix
+    [[a00, a01, a02], [., a11, a12], [., ., a22]] = L L^T, or None when it is not positive definite.
+    (Cholesky, not cofactors: the damped matrices here are often nearly rank deficient plus mu^2 I,
+    where the cofactors cancel.)"""
+    if not a00 > 0.0:
         return None
-    s = 1.0 / det
-    c01 *= s
-    c02 *= s
-    c12 = (a01 * a02 - a00 * a12) * s
-    return [[c00 * s, c01, c02], [c01, (a00 * a22 - a02 * a02) * s, c12], [c02, c12, (a00 * a11 - a01 * a01) * s]]
+    l00 = math.sqrt(a00)
+    l10 = a01 / l00
+    l20 = a02 / l00
+    d1 = a11 - l10 * l10
+    if not d1 > 0.0:
+        return None
+    l11 = math.sqrt(d1)
+    l21 = (a12 - l20 * l10) / l11
+    d2 = a22 - l20 * l20 - l21 * l21
+    if not d2 > 0.0:
+        return None
+    return l00, l10, l20, l11, l21, math.sqrt(d2)
 
 
-def _sym3(g, mu2):
-    """The six entries of g + mu2 I for a symmetric 3x3 g (nested list), as :func:`_inv_sym3` takes them."""
-    return g[0][0] + mu2, g[0][1], g[0][2], g[1][1] + mu2, g[1][2], g[2][2] + mu2
+def _chol_solve3(L, r0, r1, r2):
+    """y with L L^T y = r (forward and back substitution)."""
+    l00, l10, l20, l11, l21, l22 = L
+    x0 = r0 / l00
+    x1 = (r1 - l10 * x0) / l11
+    x2 = (r2 - l20 * x0 - l21 * x1) / l22
+    y2 = x2 / l22
+    y1 = (x1 - l21 * y2) / l11
+    return [(x0 - l10 * y1 - l20 * y2) / l00, y1, y2]
+
+
+def _tri_inv3(L):
+    """L^-1 (nested list) of the lower-triangular factor of :func:`_chol3`."""
+    l00, l10, l20, l11, l21, l22 = L
+    i00, i11, i22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
+    return [[i00, 0.0, 0.0], [-l10 * i00 * i11, i11, 0.0],
+            [(l10 * l21 - l11 * l20) * i00 * i11 * i22, -l21 * i11 * i22, i22]]
+
+
+def _damped_chol(G, mu2):
+    """:func:`_chol3` of G + mu^2 I for a 3x3 numpy G."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = G.tolist()
+    return _chol3(a00 + mu2, a01, a02, a11 + mu2, a12, a22 + mu2)
 
 
 def _chol_inv3(g, tol):
     """(L^-1, det(G) / tr(G)^3) of the Cholesky factor G = L L^T of a symmetric 3x3 G (nested list),
     or None when G is not positive definite with det(G) > tol tr(G)^3 (then lambda_min / lambda_max
     >= det(G) / tr(G)^3 > tol)."""
-    a00 = g[0][0]
-    if not a00 > 0.0:
+    L = _chol3(g[0][0], g[0][1], g[0][2], g[1][1], g[1][2], g[2][2])
+    if L is None:
         return None
-    l00 = math.sqrt(a00)
-    l10 = g[1][0] / l00
-    l20 = g[2][0] / l00
-    d1 = g[1][1] - l10 * l10
-    if not d1 > 0.0:
+    tr = g[0][0] + g[1][1] + g[2][2]
+    ratio = (L[0] * L[3] * L[5]) ** 2 / (tr * tr * tr)
+    if not ratio > tol:
         return None
-    l11 = math.sqrt(d1)
-    l21 = (g[2][1] - l20 * l10) / l11
-    d2 = g[2][2] - l20 * l20 - l21 * l21
-    tr = a00 + g[1][1] + g[2][2]
-    tr3 = tr * tr * tr
-    if not (d2 > 0.0 and a00 * d1 * d2 > tol * tr3):
-        return None
-    l22 = math.sqrt(d2)
-    i00, i11, i22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
-    return [[i00, 0.0, 0.0], [-l10 * i00 * i11, i11, 0.0],
-            [(l10 * l21 - l11 * l20) * i00 * i11 * i22, -l21 * i11 * i22, i22]], a00 * d1 * d2 / tr3
+    return _tri_inv3(L), ratio
 
 
 def dls_pinv(J: np.ndarray, damping: float, _JJt=None) -> np.ndarray:
@@ -85,10 +98,10 @@ def dls_pinv(J: np.ndarray, damping: float, _JJt=None) -> np.ndarray:
     A = J @ J.T if _JJt is None else _JJt
     mu2 = damping * damping
     if k == 3:
-        (a00, a01, a02), (_, a11, a12), (_, _, a22) = A.tolist()
-        inv = _inv_sym3(a00 + mu2, a01, a02, a11 + mu2, a12, a22 + mu2)
-        if inv is not None:
-            return J.T @ np.array(inv)
+        L = _damped_chol(A, mu2)
+        if L is not None:
+            Li = np.array(_tri_inv3(L))
+            return (Li.T @ (Li @ J)).T            # (L^-T L^-1 J)^T
     A = A.copy()
     A.flat[:: k + 1] += mu2
     return np.linalg.solve(A, J).T
@@ -184,23 +197,19 @@ def _low_terms(N_t, J_b, pb, lam_b, z, damping):
         Jtil = J_b @ N_t
         # Jt~^+ x = Jt~^T (Jt~ Jt~^T + mu^2 I)^-1 x (dls_pinv), applied to pb and to Jt~ z at once.
         G = Jtil @ Jtil.T
-        inv = _inv_sym3(*_sym3(G.tolist(), damping * damping)) if G.shape == (3, 3) else None
-        if inv is None:
+        L = _damped_chol(G, damping * damping) if G.shape == (3, 3) else None
+        if L is None:
             Jtil_pinv = dls_pinv(Jtil, damping)
             low = lam_b * (Jtil_pinv @ pb)                        # (22) q_dot_b
             if z is not None:
                 Nz = z - Jtil_pinv @ (Jtil @ z)                   # (I - Jt~^+ Jt~) z, damped (lowest task)
                 low += N_t @ (lam_b * Nz + (1.0 - lam_b) * z)     # (22) q_dot_c1 + (23) q_dot_c2
             return low
-        (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv
-        b0, b1, b2 = pb.tolist()
+        y = _chol_solve3(L, *pb.tolist())
         if z is None:
-            y = [i00 * b0 + i01 * b1 + i02 * b2, i01 * b0 + i11 * b1 + i12 * b2, i02 * b0 + i12 * b1 + i22 * b2]
             return lam_b * (Jtil.T @ np.array(y))                 # (22) q_dot_b
-        c0, c1, c2 = (Jtil @ z).tolist()
-        Y = np.array([[i00 * b0 + i01 * b1 + i02 * b2, i00 * c0 + i01 * c1 + i02 * c2],
-                      [i01 * b0 + i11 * b1 + i12 * b2, i01 * c0 + i11 * c1 + i12 * c2],
-                      [i02 * b0 + i12 * b1 + i22 * b2, i02 * c0 + i12 * c1 + i22 * c2]])
+        c = _chol_solve3(L, *(Jtil @ z).tolist())
+        Y = np.array([[y[0], c[0]], [y[1], c[1]], [y[2], c[2]]])
         T = Jtil.T @ Y                                            # [Jt~^+ pb, Jt~^+ Jt~ z]
         low = lam_b * T[:, 0]                                     # (22) q_dot_b
         Nz = z - T[:, 1]                                          # (I - Jt~^+ Jt~) z, damped (lowest task)
@@ -232,16 +241,12 @@ def task_priority(J_t, pdot_t, J_b=None, pdot_b=None, lam_b=0.0, z=None, damping
 
 def _solve_dls3(Af: np.ndarray, r: np.ndarray, mu2: float) -> np.ndarray:
     """Af^T (Af Af^T + mu^2 I)^-1 r for a 3-row Af (the damped least-squares solution over its columns)."""
-    (a00, a01, a02), (_, a11, a12), (_, _, a22) = (Af @ Af.T).tolist()
-    inv = _inv_sym3(a00 + mu2, a01, a02, a11 + mu2, a12, a22 + mu2)
-    if inv is None:
+    L = _damped_chol(Af @ Af.T, mu2)
+    if L is None:
         M = Af @ Af.T
         M.flat[::4] += mu2
         return Af.T @ np.linalg.solve(M, r)
-    r0, r1, r2 = r.tolist()
-    (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv
-    return Af.T @ np.array([i00 * r0 + i01 * r1 + i02 * r2, i01 * r0 + i11 * r1 + i12 * r2,
-                            i02 * r0 + i12 * r1 + i22 * r2])
+    return Af.T @ np.array(_chol_solve3(L, *r.tolist()))
 
 
 def _box_dls3(A, b, lo, hi, mu2, max_iter, warm):
@@ -280,13 +285,10 @@ def _box_dls3(A, b, lo, hi, mu2, max_iter, warm):
                     m11 += c1 * c1
                     m12 += c1 * c2
                     m22 += c2 * c2
-            inv = _inv_sym3(m00 + mu2, m01, m02, m11 + mu2, m12, m22 + mu2)
-            if inv is None:
+            L = _chol3(m00 + mu2, m01, m02, m11 + mu2, m12, m22 + mu2)
+            if L is None:
                 return None
-            (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv
-            y0 = i00 * r0 + i01 * r1 + i02 * r2
-            y1 = i01 * r0 + i11 * r1 + i12 * r2
-            y2 = i02 * r0 + i12 * r1 + i22 * r2
+            y0, y1, y2 = _chol_solve3(L, r0, r1, r2)
             for i in free:
                 cand[i] = a0[i] * y0 + a1[i] * y1 + a2[i] * y2
         j, first = -1, math.inf          # the first bound met on the way to cand
@@ -438,14 +440,11 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
     has_low = (J_b is not None and lam_b > 0.0) or z is not None
     use_b = J_b is not None and lam_b > 0.0
     G = J_t @ J_t.T
-    inv = _inv_sym3(*_sym3(G.tolist(), damping * damping)) if G.shape == (3, 3) else None
-    if inv is None:
+    L = _damped_chol(G, damping * damping) if G.shape == (3, 3) else None
+    if L is None:
         qt = dls_pinv(J_t, damping, G) @ pdot_t
     else:                                     # J_t^+ p_t = J_t^T ((J_t J_t^T + mu^2 I)^-1 p_t)
-        (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv
-        b0, b1, b2 = pdot_t.tolist()
-        qt = J_t.T @ np.array([i00 * b0 + i01 * b1 + i02 * b2, i01 * b0 + i11 * b1 + i12 * b2,
-                               i02 * b0 + i12 * b1 + i22 * b2])
+        qt = J_t.T @ np.array(_chol_solve3(L, *pdot_t.tolist()))
     tip_ok = bool((qt >= lo).all() and (qt <= hi).all())
     n_sat, scale, bound, ws = 0, 1.0, not tip_ok, None
     low = None
