@@ -52,6 +52,9 @@ class ReactivePolicy:
         self._q_lo = np.concatenate([-inf, arm.q_min])
         self._q_hi = np.concatenate([inf, arm.q_max])
         self._l_mid = arm.l_mid
+        # The same constants as float lists (the per-step vector arithmetic below is on floats).
+        self._q_lo_l, self._q_hi_l = self._q_lo.tolist(), self._q_hi.tolist()
+        self._l_mid_l = np.broadcast_to(np.asarray(arm.l_mid, float), (arm.n_chambers,)).tolist()
         self.tip_only = prm.mode == "tip_only" or (prm.mode == "auto" and arm.n_segments < 3)
         self.reset()
 
@@ -170,20 +173,23 @@ class ReactivePolicy:
 
         # Constraint avoidance z (Sec. IV): z_dot = -K_pz/(l_mid - l_min)^2 (q - l_mid 1) - K_Dz q_dot,
         # and for a planar base z0_dot = -K_pz0/(l_mid - l_min)^2 (q0 - p_xy) - K_Dz q0_dot; saturated.
+        # Plain floats: one pass over the n entries instead of a numpy call per operation.
         z = None
+        ql = q.tolist()
         if not self.tip_only:
-            zdot = -prm.K_Dz * self._qdot
-            if self._off:
-                zdot[self._off:] -= prm.K_pz_norm * (q[self._off:] - self._l_mid)
-                zdot[:2] -= prm.K_pz0_norm * (q[:2] - p[:2])
-            else:
-                zdot -= prm.K_pz_norm * (q - self._l_mid)
-            self._z = np.minimum(np.maximum(self._z + zdot * dt, -prm.z_max), prm.z_max)   # clip
-            z = self._z
+            K_D, K_p, K_p0, z_max = prm.K_Dz, prm.K_pz_norm, prm.K_pz0_norm, prm.z_max
+            off = self._off
+            ref = (p.tolist()[:2] if off else []) + self._l_mid_l
+            z = []
+            for qi, vi, zi, ri, i in zip(ql, self._qdot.tolist(), self._z.tolist(), ref, range(self.n)):
+                zd = -K_D * vi - (K_p0 if i < off else K_p) * (qi - ri)
+                z.append(min(max(zi + zd * dt, -z_max), z_max))                   # clip
+            self._z = z = np.array(z)
 
         # Eqs. (22)-(24), limit-aware: q + q_dot dt stays inside [q_min, q_max].
-        lo = np.maximum((self._q_lo - q) / dt, -prm.qdot_max)
-        hi = np.minimum((self._q_hi - q) / dt, prm.qdot_max)
+        qd_max = prm.qdot_max
+        lo = np.array([max((a - x) / dt, -qd_max) for a, x in zip(self._q_lo_l, ql)])
+        hi = np.array([min((b - x) / dt, qd_max) for b, x in zip(self._q_hi_l, ql)])
         qdot, rinfo = resolve(J_t, self._v_t, lo, hi, J_b=J_b, pdot_b=pdot_b, lam_b=lam_b, z=z,
                               damping=prm.damping, limits=prm.limits, tip_only=self.tip_only, warm=self._warm)
         self._warm = rinfo.pop("warm")
@@ -204,8 +210,9 @@ class ReactivePolicy:
         if not np.isfinite(qdot).all():
             qdot = np.zeros(self.n)
             rinfo["non_finite"] = True
-        q_new = np.minimum(np.maximum(q + qdot * dt, self._q_lo), self._q_hi)        # clip
-        self._qdot = (q_new - q) / dt
+        qn = [min(max(x + v * dt, a), b) for x, v, a, b in zip(ql, qdot.tolist(), self._q_lo_l, self._q_hi_l)]
+        q_new = np.array(qn)                                                       # clip
+        self._qdot = np.array([(y - x) / dt for y, x in zip(qn, ql)])
         self._q = q_new
         self.last_info = {**terms, **bterms, "F_t": F_t, "v_tip": self._v_t.copy(), "v_body": pdot_b,
                           "lambda_b": lam_b, "active_index": k, "r_body": r_body, "z": z,

@@ -251,9 +251,14 @@ def _solve_dls3(Af: np.ndarray, r: np.ndarray, mu2: float) -> np.ndarray:
 
 def _box_dls3(A, b, lo, hi, mu2, max_iter, warm):
     """:func:`box_dls` for a 3-row A in plain floats (the same steps; ~2x faster at n = 9)."""
-    a0, a1, a2 = A.tolist()
-    b0, b1, b2 = b.tolist()
-    lo_l, hi_l = lo.tolist(), hi.tolist()
+    out = _box_dls3_lists(A.tolist(), b.tolist(), lo.tolist(), hi.tolist(), mu2, max_iter, warm)
+    return None if out is None else (np.array(out[0]), np.array([s_i != 0 for s_i in out[1]]))
+
+
+def _box_dls3_lists(A, b, lo_l, hi_l, mu2, max_iter, warm):
+    """The float loop of :func:`_box_dls3` on lists: (x, state: -1 at lo, 1 at hi, 0 free) or None."""
+    a0, a1, a2 = A
+    b0, b1, b2 = b
     n = len(a0)
     x = [min(max(0.0, lo_i), hi_i) for lo_i, hi_i in zip(lo_l, hi_l)]
     st = [0] * n                      # -1: held at lo, 1: held at hi, 0: free
@@ -331,7 +336,7 @@ def _box_dls3(A, b, lo, hi, mu2, max_iter, warm):
         if worst <= tol:
             break
         st[j] = 0
-    return np.array(x), np.array([s_i != 0 for s_i in st])
+    return x, st
 
 
 def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, damping: float,
@@ -467,9 +472,21 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
         else:
             sat = np.zeros(q.shape, bool)
             if not tip_ok:
-                qt, sat = box_dls(J_t, pdot_t, lo, hi, damping, warm=warm)
-                tol = 1e-12 * (1.0 + np.abs(qt))
-                ws = (sat & (qt <= lo + tol), sat & (qt >= hi - tol))
+                out = None
+                if J_t.shape[0] == 3:
+                    lo_l, hi_l = lo.tolist(), hi.tolist()
+                    out = _box_dls3_lists(J_t.tolist(), pdot_t.tolist(), lo_l, hi_l, damping * damping,
+                                          None, warm)
+                if out is None:
+                    qt, sat = box_dls(J_t, pdot_t, lo, hi, damping, warm=warm)
+                    tol = 1e-12 * (1.0 + np.abs(qt))
+                    ws = (sat & (qt <= lo + tol), sat & (qt >= hi - tol))
+                else:                         # the same, on the float lists
+                    x, st = out
+                    qt, sat = np.array(x), np.array([s_i != 0 for s_i in st])
+                    tol = [1e-12 * (1.0 + abs(x_i)) for x_i in x]
+                    ws = (np.array([s_i != 0 and x_i <= lo_i + t for s_i, x_i, lo_i, t in zip(st, x, lo_l, tol)]),
+                          np.array([s_i != 0 and x_i >= hi_i - t for s_i, x_i, hi_i, t in zip(st, x, hi_l, tol)]))
             q, n_sat, scale = _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low,
                                            low if tip_ok else None)
     res = J_t @ q - pdot_t
