@@ -169,7 +169,7 @@ def benchmark(policy, steps: int = 2000, scene=None) -> float:
     return total[0] / steps
 
 
-if __name__ == "__main__":      # python -m mjsoft.navigation.kinematic_sim [N]: scene (a), step cost, N variants
+if __name__ == "__main__":      # python -m mjsoft.navigation.kinematic_sim [N]: scene (a), step costs, N variants
     import sys
 
     from mjsoft.arm import load_arm
@@ -191,6 +191,7 @@ if __name__ == "__main__":      # python -m mjsoft.navigation.kinematic_sim [N]:
     for cls in (MFIPolicy, APFPolicy):
         res = run(cls(arm), goal, obstacles, steps=3000)
         us = benchmark(cls(arm), steps=3000) * 1e6
+        us_free = benchmark(cls(arm), steps=3000, scene=(goal, [])) * 1e6     # the same goal, no plate
         print(f"{cls.__name__}: reached {res['first_reached'] is not None} (step {res['first_reached']}), "
               f"final error {res['final_error'] * 1000:.1f} mm, min clearance {res['min_clearance'] * 1000:.1f} mm, "
-              f"{us:.0f} us per controller step")
+              f"{us:.0f} us per controller step ({us_free:.0f} us in free space)")
