@@ -516,11 +516,15 @@ def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low, 
                 # A zero projector (as many free chambers as the tip task has rows, or fewer) leaves
                 # these terms exactly zero.
                 N = null_projector(J_t[:, use], _zero=False)
-                if N is not False:
-                    low[use] = _low_terms(N, J_b[:, use] if use_b else None, pb, lam_b,
-                                          None if z is None else z[use], damping)
-        scale, blocked = _scale_limit(qt, low, lo, hi)
-        if scale >= 1.0 or not (blocked & use).any():
+                if N is False:                # low = 0: scale 1, q = clip(qt + 0)
+                    return np.minimum(np.maximum(qt, lo), hi), int(n - np.count_nonzero(use)), 1.0
+                low[use] = _low_terms(N, J_b[:, use] if use_b else None, pb, lam_b,
+                                      None if z is None else z[use], damping)
+        scale, ratio = _scale_limit(qt, low, lo, hi)
+        if scale >= 1.0:
+            break
+        blocked = np.array([x < _BLOCK_RATIO for x in ratio], bool)
+        if not (blocked & use).any():
             break
         use &= ~blocked
     q = np.minimum(np.maximum(qt + scale * low, lo), hi)
@@ -531,10 +535,9 @@ _BLOCK_RATIO = 0.25   # a chamber that lets the lower terms act at less than thi
 
 
 def _scale_limit(qt, low, lo, hi):
-    """Largest s in [0, 1] with lo <= qt + s low <= hi (qt feasible), and the mask of the chambers
-    that would cut s below 0.25 (on or next to a bound and pushed out): the next pass leaves them
-    where the tip task puts them."""
+    """Largest s in [0, 1] with lo <= qt + s low <= hi (qt feasible), and each chamber's ratio (the
+    s it allows): those below 0.25 (on or next to a bound and pushed out) are the ones the next pass
+    leaves where the tip task puts them."""
     ratio = [(h - q) / d if d > 0 else ((lo_i - q) / d if d < 0 else math.inf)
              for q, d, lo_i, h in zip(qt.tolist(), low.tolist(), lo.tolist(), hi.tolist())]
-    s = float(min(1.0, max(min(ratio, default=math.inf), 0.0)))
-    return s, np.array([x < _BLOCK_RATIO for x in ratio], bool)
+    return float(min(1.0, max(min(ratio, default=math.inf), 0.0))), ratio
