@@ -34,13 +34,14 @@ def make_policy(controller: str, task: tasks.Task):
 
 def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, plant: str | None = None,
                 out_dir: str | pathlib.Path | None = "renders", name: str | None = None,
-                params: dict | None = None, env=None) -> tuple[dict, pathlib.Path | None]:
+                params: dict | None = None, env=None, log_steps: bool = True) -> tuple[dict, pathlib.Path | None]:
     """Run one episode and write its record.
 
     Args:
         task: the task. controller: "mfi" | "apf". seed: the episode's random seed.
         plant: override the task's plant. out_dir: where the record goes (None: no record).
         params: extra entries for params.json. env: an environment to reuse (same task and plant).
+        log_steps: keep the per-step log (False only without a record: the benchmark's closed loop).
     Returns:
         (metrics dict, record folder or None).
     """
@@ -55,6 +56,8 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
     physics = env.physics
     arm = task.arm
     off = 2 if arm.planar else 0
+    if out_dir is not None and not log_steps:
+        raise ValueError("a record needs the per-step log")
     writer = record.RecordWriter(out_dir, name or record.default_name(task.name, controller)) \
         if out_dir is not None else None
     log = writer.log if writer is not None else record.StepLog()
@@ -76,6 +79,8 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
         q_cmd = np.concatenate([sampled.start_base, sampled.start_q]) if off else np.asarray(sampled.start_q)
 
         def log_step(ts, q_cmd, rate, code):
+            if not log_steps:
+                return
             obs = ts.observation
             qm = obs["chamber_lengths"]
             q_meas = np.concatenate([obs["base_position"], qm]) if off else qm
@@ -112,7 +117,7 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
             elif contacts:
                 code = record.COLLISION
             log_step(ts, q_cmd, rate, code)
-        n_steps = len(log) - 1
+        n_steps = int(round(physics.data.time / task.control_dt))
         final_error = env.task.goal_distance(physics)
         reached_time = env.task.reached_time
         if physics.status != "ok":
@@ -293,7 +298,7 @@ def bench_episode(args) -> int:
         task = tasks.load_task(task_name).with_plant(plant)
         env = suite.make_environment(task, random=0, time_limit=2.0 if quick else 6.0)
         t0 = time.perf_counter()
-        m, _ = run_episode(task, "mfi", env=env, out_dir=None)
+        m, _ = run_episode(task, "mfi", env=env, out_dir=None, log_steps=False)
         t_episode = time.perf_counter() - t0
         n_phys = m["steps"] * env._n_sub_steps
         physics = env.physics

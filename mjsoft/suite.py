@@ -54,6 +54,7 @@ class Navigate(base.Task):
         self.sampled = task
         self._reached_since = None
         self.reached_time = None
+        self._distance = None
 
     # --- episode -------------------------------------------------------------------------------
     def initialize_episode(self, physics: SoftArmPhysics):
@@ -69,13 +70,14 @@ class Navigate(base.Task):
         physics.reset_to(start)
         self._reached_since = None
         self.reached_time = None
+        self._distance = None
         super().initialize_episode(physics)
 
     def before_step(self, action, physics: SoftArmPhysics):
         physics.set_command(action)
 
     def after_step(self, physics: SoftArmPhysics):
-        d = self.goal_distance(physics)
+        d = self._distance = self.goal_distance(physics)
         t = physics.data.time
         if d < self.sampled.tolerance:
             if self._reached_since is None:
@@ -117,7 +119,8 @@ class Navigate(base.Task):
         return float(np.linalg.norm(physics.tip_position() - np.asarray(self.sampled.goal)))
 
     def get_reward(self, physics: SoftArmPhysics):
-        return rewards.tolerance(self.goal_distance(physics), bounds=(0.0, self.sampled.tolerance),
+        d = self._distance if self._distance is not None else self.goal_distance(physics)
+        return rewards.tolerance(d, bounds=(0.0, self.sampled.tolerance),
                                  margin=0.1, sigmoid="linear")
 
     def get_termination(self, physics: SoftArmPhysics):
