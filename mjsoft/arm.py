@@ -288,11 +288,7 @@ def load_arm(name_or_path: str | pathlib.Path) -> Arm:
     """
     if isinstance(name_or_path, Arm):
         return name_or_path
-    path = resources.resolve(name_or_path, resources.models_dir())
-    if path is None:
-        names = ", ".join(resources.available(resources.models_dir()))
-        raise MjsoftError(f"no such arm (shipped: {names}; or give a path to a .toml file)",
-                          file=str(name_or_path))
+    path = resources.find(name_or_path, resources.models_dir(), "arm")
     return arm_from_dict(read_toml(path), source=str(path))
 
 

@@ -34,6 +34,17 @@ def resolve(name_or_path: str | pathlib.Path, folder: pathlib.Path) -> pathlib.P
     return candidate if candidate.is_file() else None
 
 
+def find(name_or_path: str | pathlib.Path, folder: pathlib.Path, kind: str) -> pathlib.Path:
+    """:func:`resolve`, or a one-line MjsoftError listing the shipped ``kind`` definitions."""
+    path = resolve(name_or_path, folder)
+    if path is None:
+        from mjsoft.errors import MjsoftError
+
+        raise MjsoftError(f"no such {kind} (shipped: {', '.join(available(folder))}; or give a path to a .toml file)",
+                          file=str(name_or_path))
+    return path
+
+
 def available(folder: pathlib.Path) -> list[str]:
     """Names of the shipped definitions in ``folder``."""
     return sorted(p.stem for p in folder.glob("*.toml"))

@@ -213,10 +213,7 @@ def load_task(name_or_path: str | pathlib.Path) -> Task:
     """
     if isinstance(name_or_path, Task):
         return name_or_path
-    path = resources.resolve(name_or_path, resources.tasks_dir())
-    if path is None:
-        raise MjsoftError(f"no such task (shipped: {', '.join(available_tasks())}; or a path to a .toml file)",
-                          file=str(name_or_path))
+    path = resources.find(name_or_path, resources.tasks_dir(), "task")
     return task_from_dict(read_toml(path), source=str(path), base_dir=path.parent)
 
 
