@@ -37,13 +37,12 @@ def bench_kinematics(args) -> int:
     arm = load_arm(getattr(args, "arm", None) or "sim3")
     rng = np.random.default_rng(0)
     qs = rng.uniform(arm.q_min, arm.q_max, size=(64, arm.n_chambers))
-    tip = [(arm.n_segments, 1.0)]
     state = {"i": 0}
 
     def analytic():
         q = qs[state["i"] % 64]
         state["i"] += 1
-        return K.points_and_jacobians(arm, q, tip)
+        return K.tip_pose_jacobian(arm, q)
 
     def finite_difference():
         q = qs[state["i"] % 64]

@@ -345,6 +345,50 @@ def point_jacobian_fd(arm, q, section: int, xi: float, base_xy=None, delta: floa
     return np.stack(cols, axis=1)
 
 
+def _mat3(a: tuple, b: tuple) -> tuple:
+    """Row-major 3x3 product of two 9-tuples (plain floats: no numpy call overhead)."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+            a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
+
+
+def tip_pose_jacobian(arm, q, base_xy=None) -> tuple[np.ndarray, np.ndarray]:
+    """Tip pose (Eq. 21 with every xi = 1) and its analytic position Jacobian, in one float pass.
+
+    The same spec §5.2 chain as :func:`points_and_jacobians`, specialised to the tip, whose own
+    section needs no extra evaluation: column (i, j) = A_ij + ω_ij × (p_tip − o_i).
+
+    Returns:
+        (T (4, 4), J_pos (3, 3N)), or J_pos (3, 3N+2) with the two base columns first.
+    """
+    L0, r = arm.kinematic_constants
+    ql = _split(arm, q).ravel().tolist()
+    R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    ox, oy, oz = (float(base_xy[0]), float(base_xy[1]), 0.0) if base_xy is not None else (0.0, 0.0, 0.0)
+    sections = []
+    for i in range(len(L0)):
+        t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], 1.0, L0[i], r[i])
+        A, W = _mat3(R, t[12:21]), _mat3(R, t[21:30])   # world ∂p_i/∂l_i and angular rates
+        p0, p1, p2 = t[9], t[10], t[11]
+        ox += R[0] * p0 + R[1] * p1 + R[2] * p2
+        oy += R[3] * p0 + R[4] * p1 + R[5] * p2
+        oz += R[6] * p0 + R[7] * p1 + R[8] * p2
+        sections.append((A, W, ox, oy, oz))
+        R = _mat3(R, t[0:9])
+    rows = ([1.0, 0.0], [0.0, 1.0], [0.0, 0.0]) if base_xy is not None else ([], [], [])
+    for A, W, cx, cy, cz in sections:
+        dx, dy, dz = ox - cx, oy - cy, oz - cz
+        for j in range(3):
+            w0, w1, w2 = W[j], W[3 + j], W[6 + j]
+            rows[0].append(A[j] + w1 * dz - w2 * dy)
+            rows[1].append(A[3 + j] + w2 * dx - w0 * dz)
+            rows[2].append(A[6 + j] + w0 * dy - w1 * dx)
+    T = np.array([[R[0], R[1], R[2], ox], [R[3], R[4], R[5], oy], [R[6], R[7], R[8], oz], [0.0, 0.0, 0.0, 1.0]])
+    return T, np.array(rows)
+
+
 def tip_transform(arm, q, base_xy=None) -> np.ndarray:
     """Pose of the arm tip (last section, xi = 1)."""
     return point_transform(arm, q, arm.n_segments, 1.0, base_xy)

@@ -161,3 +161,21 @@ def test_series_close_to_exact_in_its_range(l, xi):
     assert np.all(np.isfinite(Ts))
     # Spec §3.4: < 3e-3 anywhere in the ROBIO box (phi <= 3.26 rad).
     assert np.abs(Ts - T).max() < 3e-3
+
+
+@pytest.mark.parametrize("arm_name", ["sim3", "proto2"])
+@pytest.mark.parametrize("base", [None, (0.07, -0.03)])
+def test_tip_fast_path_equals_general_chain(arm_name, base):
+    arm = load_arm(arm_name)
+    rng = np.random.default_rng(4)
+    for q in [np.zeros(arm.n_chambers), np.full(arm.n_chambers, 1e-9)] + list(
+            rng.uniform(arm.q_min, arm.q_max, size=(10, arm.n_chambers))):
+        T, J = K.tip_pose_jacobian(arm, q, base_xy=base)
+        np.testing.assert_allclose(T, K.point_transform(arm, q, arm.n_segments, 1.0, base), atol=1e-14)
+        np.testing.assert_allclose(J, K.point_jacobian(arm, q, arm.n_segments, 1.0, base), atol=1e-12)
+
+
+def test_tip_fast_path_against_spec_jacobian():
+    case = next(c for c in DATA["jacobians"] if c["section"] == 3 and c["xi"] == 1.0 and c["note"] == "general")
+    _, J = K.tip_pose_jacobian(SIM3, case["q"])
+    np.testing.assert_allclose(J, case["J_pos"], rtol=0, atol=1e-10)
