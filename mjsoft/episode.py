@@ -34,7 +34,8 @@ def make_policy(controller: str, task: tasks.Task):
 
 def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, plant: str | None = None,
                 out_dir: str | pathlib.Path | None = "renders", name: str | None = None,
-                params: dict | None = None, env=None, log_steps: bool = True) -> tuple[dict, pathlib.Path | None]:
+                params: dict | None = None, env=None, log_steps: bool = True,
+                on_step=None) -> tuple[dict, pathlib.Path | None]:
     """Run one episode and write its record.
 
     Args:
@@ -42,6 +43,7 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
         plant: override the task's plant. out_dir: where the record goes (None: no record).
         params: extra entries for params.json. env: an environment to reuse (same task and plant).
         log_steps: keep the per-step log (False only without a record: the benchmark's closed loop).
+        on_step: called with the physics after the reset and after every control step (or None).
     Returns:
         (metrics dict, record folder or None).
     """
@@ -93,6 +95,8 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
                        qpos=physics.data.qpos)
 
         log_step(ts, q_cmd, np.zeros(arm.n_action), record.RUNNING)
+        if on_step is not None:
+            on_step(physics)
         while not ts.last():
             t0 = time.perf_counter()
             action = policy(ts)
@@ -117,6 +121,8 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
             elif contacts:
                 code = record.COLLISION
             log_step(ts, q_cmd, rate, code)
+            if on_step is not None:
+                on_step(physics)
         n_steps = int(round(physics.data.time / task.control_dt))
         final_error = env.task.goal_distance(physics)
         reached_time = env.task.reached_time
@@ -287,7 +293,12 @@ def _demo_cmd(args) -> int:
 
 
 def bench_episode(args) -> int:
-    """Closed-loop episode cost vs the raw mj_step time of the same physics steps (one run)."""
+    """Closed-loop episode cost vs the raw mj_step time of the same physics steps (one run).
+
+    The same physics steps: the episode's start state and its per-control-step ``ctrl`` are recorded,
+    then replayed with bare ``mj_step`` calls on a copy of that start state (the same contacts and
+    solver work as in the closed loop, none of the Python around it).
+    """
     import mujoco
 
     from mjsoft import suite
@@ -297,31 +308,53 @@ def bench_episode(args) -> int:
     for task_name, plant in (("plane", "length"), ("plane", "kinematic"), ("prototype", "pressure")):
         task = tasks.load_task(task_name).with_plant(plant)
         env = suite.make_environment(task, random=0, time_limit=2.0 if quick else 6.0)
+        tape: dict = {"ctrl": []}
+
+        def on_step(physics, tape=tape):
+            if "start" not in tape:
+                m = physics.model.ptr
+                tape["start"] = mujoco.MjData(m)
+                mujoco.mj_copyData(tape["start"], m, physics.data.ptr)
+                tape["spring"] = m.qpos_spring.copy()
+            else:
+                tape["ctrl"].append(physics.data.ctrl.copy())
+
         t0 = time.perf_counter()
-        m, _ = run_episode(task, "mfi", env=env, out_dir=None, log_steps=False)
+        m, _ = run_episode(task, "mfi", env=env, out_dir=None, log_steps=False, on_step=on_step)
         t_episode = time.perf_counter() - t0
-        n_phys = m["steps"] * env._n_sub_steps
+        n_sub = env._n_sub_steps
+        n_phys = m["steps"] * n_sub
         physics = env.physics
-        mm, dd = physics.model.ptr, physics.data.ptr
+        mm = physics.model.ptr
         if plant == "kinematic":
-            # The kinematic plant's "physics step": write joints, mj_kinematics + collision.
+            # The kinematic plant's "physics step": write joints, mj_kinematics (no dynamics to replay).
             t1 = time.perf_counter()
             for _ in range(n_phys):
                 physics.step()
             t_raw = time.perf_counter() - t1
         else:
-            t1 = time.perf_counter()
-            for _ in range(n_phys):
-                mujoco.mj_step(mm, dd)
-            t_raw = time.perf_counter() - t1
+            dd = tape["start"]
+            spring = mm.qpos_spring.copy()
+            mm.qpos_spring[:] = tape["spring"]
+            t_raw = 0.0
+            for ctrl in tape["ctrl"]:
+                dd.ctrl[:] = ctrl
+                t1 = time.perf_counter()
+                mujoco.mj_step(mm, dd, n_sub)
+                t_raw += time.perf_counter() - t1
+            mm.qpos_spring[:] = spring
         rows.append((task_name, plant, m["steps"], n_phys, t_episode, t_raw, m["controller_us_per_step"]))
-    print("mjsoft bench episode  (MFI, one core; episode = env.step + policy + logging)")
+    print("mjsoft bench episode  (MFI, one core; episode = env.step + policy + metrics; raw = bare mj_step "
+          "replay of the same steps)")
     print(f"{'task':10}{'plant':10}{'ctrl steps':>11}{'phys steps':>11}{'episode s':>10}{'mj_step s':>10}"
-          f"{'ratio':>7}{'ctrl us/step':>13}{'x real time':>12}")
+          f"{'ratio':>7}   per control step, us: {'raw':>6}{'policy':>7}{'rest':>6}{'x real time':>12}")
     for name, plant, n, nphys, te, tr, us in rows:
         sim_t = n * tasks.load_task(name).control_dt
-        print(f"{name:10}{plant:10}{n:>11}{nphys:>11}{te:>10.2f}{tr:>10.2f}{te / tr:>7.2f}{us:>13.0f}"
-              f"{sim_t / te:>12.1f}")
+        raw_us = 1e6 * tr / n
+        rest_us = 1e6 * te / n - raw_us - us
+        print(f"{name:10}{plant:10}{n:>11}{nphys:>11}{te:>10.2f}{tr:>10.2f}{te / tr:>7.2f}   {'':21}{raw_us:>6.0f}"
+              f"{us:>7.0f}{rest_us:>6.0f}{sim_t / te:>12.1f}")
+    print("rest = environment (observation, sensing, health checks) and the episode's metrics")
     print("target: episode <= 1.5 x raw mj_step time of the same physics steps (dynamic plants)")
     return 0
 

@@ -389,6 +389,71 @@ def tip_pose_jacobian(arm, q, base_xy=None) -> tuple[np.ndarray, np.ndarray]:
     return T, np.array(rows)
 
 
+def position_jacobians(arm, q, points, base_xy=None) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and analytic position Jacobians of a few backbone points, in one float pass.
+
+    The spec §5.2 chain of :func:`points_and_jacobians` (same values to rounding) without the
+    orientations: the sections' frames are chained once, then a point (i, xi) takes
+    A_jk + ω_jk × (p − o_j) from the sections j before its own, R_i ∂p(xi)/∂l_ik from its own and
+    zero beyond. The controller's call (tip plus at most one active point) at a fraction of the cost.
+
+    Args:
+        points: sequence of (section, xi), 1-based sections.
+    Returns:
+        (pos (K, 3), J_pos (K, 3, n)), n = 3N, or 3N+2 with the two base columns first.
+    """
+    L0, r = arm.kinematic_constants
+    N = len(L0)
+    ql = _split(arm, q).ravel().tolist()
+    R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    ox, oy, oz = (float(base_xy[0]), float(base_xy[1]), 0.0) if base_xy is not None else (0.0, 0.0, 0.0)
+    frames = [(R, ox, oy, oz)]              # base frame of section i+1 in the world
+    sections = []                           # (world ∂p_i/∂l_i, world angular rates)
+    for i in range(N):
+        t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], 1.0, L0[i], r[i])
+        sections.append((_mat3(R, t[12:21]), _mat3(R, t[21:30])))
+        p0, p1, p2 = t[9], t[10], t[11]
+        ox += R[0] * p0 + R[1] * p1 + R[2] * p2
+        oy += R[3] * p0 + R[4] * p1 + R[5] * p2
+        oz += R[6] * p0 + R[7] * p1 + R[8] * p2
+        R = _mat3(R, t[0:9])
+        frames.append((R, ox, oy, oz))
+    pos, jac = [], []
+    for section, xi in points:
+        i, xi = int(section) - 1, float(xi)
+        if not (0 <= i < N and 0.0 <= xi <= 1.0):
+            raise ValueError(f"points must be (section in 1..{N}, xi in [0, 1]), got ({section}, {xi})")
+        if xi == 1.0:
+            _, px, py, pz = frames[i + 1]
+            own = sections[i][0]
+        else:
+            Rb, bx, by, bz = frames[i]
+            t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], xi, L0[i], r[i])
+            px = bx + Rb[0] * t[9] + Rb[1] * t[10] + Rb[2] * t[11]
+            py = by + Rb[3] * t[9] + Rb[4] * t[10] + Rb[5] * t[11]
+            pz = bz + Rb[6] * t[9] + Rb[7] * t[10] + Rb[8] * t[11]
+            own = _mat3(Rb, t[12:21])
+        rows = ([1.0, 0.0], [0.0, 1.0], [0.0, 0.0]) if base_xy is not None else ([], [], [])
+        for j in range(i):
+            A, W = sections[j]
+            _, cx, cy, cz = frames[j + 1]
+            dx, dy, dz = px - cx, py - cy, pz - cz
+            for c in range(3):
+                w0, w1, w2 = W[c], W[3 + c], W[6 + c]
+                rows[0].append(A[c] + w1 * dz - w2 * dy)
+                rows[1].append(A[3 + c] + w2 * dx - w0 * dz)
+                rows[2].append(A[6 + c] + w0 * dy - w1 * dx)
+        rows[0].extend(own[0:3])
+        rows[1].extend(own[3:6])
+        rows[2].extend(own[6:9])
+        zeros = [0.0] * (3 * (N - 1 - i))
+        for row in rows:
+            row.extend(zeros)
+        pos.append((px, py, pz))
+        jac.append(rows)
+    return np.array(pos).reshape(-1, 3), np.array(jac).reshape(len(pos), 3, -1)
+
+
 def tip_transform(arm, q, base_xy=None) -> np.ndarray:
     """Pose of the arm tip (last section, xi = 1)."""
     return point_transform(arm, q, arm.n_segments, 1.0, base_xy)

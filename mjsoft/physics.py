@@ -40,6 +40,7 @@ from dm_control.mujoco import wrapper
 
 from mjsoft import model as model_lib
 from mjsoft.pressure_map import get_map
+from mjsoft.sensing import BoxBounds
 
 _SQRT3 = math.sqrt(3.0)
 QVEL_MAX = 1.0e4     # |qvel| beyond this (m/s or rad/s) is a divergence even without a MuJoCo warning
@@ -61,22 +62,43 @@ def segment_curvatures(arm, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return u, v, arm.L0 + ql.mean(axis=1)
 
 
+def _sinc_f(x: float) -> float:
+    """sin(x)/x for a float, exact at 0."""
+    return math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
+
+
 def tendon_targets(arm, q, n_links: int) -> np.ndarray:
     """Polyline length of each chamber tendon when segment i is the modal arc of q, m, (3N,)."""
-    u, v, _ = segment_curvatures(arm, q)
-    phi = np.hypot(u, v)
-    return (np.repeat(arm.L0, 3) + np.asarray(q, dtype=float)) * np.repeat(_sinc(phi / (2 * n_links)), 3)
+    ql = np.asarray(q, dtype=float).tolist()
+    L0s, rs = arm.kinematic_constants
+    out = []
+    for i in range(arm.n_segments):
+        l1, l2, l3 = ql[3 * i:3 * i + 3]
+        r, L0 = rs[i], L0s[i]
+        u = (l2 + l3 - 2.0 * l1) / (3.0 * r)
+        v = (l3 - l2) / (_SQRT3 * r)
+        c = _sinc_f(math.hypot(u, v) / (2 * n_links))
+        out += [(L0 + l1) * c, (L0 + l2) * c, (L0 + l3) * c]
+    return np.array(out)
 
 
 def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
     """Inverse of :func:`tendon_targets`: chamber length changes (3N,) from measured tendon lengths."""
-    ten = np.asarray(lengths, dtype=float)
-    u, v, _ = segment_curvatures(arm, ten - np.repeat(arm.L0, 3))
-    phi_p = np.hypot(u, v)           # = phi·sinc(phi/2N); a few fixed-point steps solve for phi
-    phi = phi_p.copy()
-    for _ in range(6):
-        phi = phi_p / _sinc(phi / (2 * n_links))
-    return ten / np.repeat(_sinc(phi / (2 * n_links)), 3) - np.repeat(arm.L0, 3)
+    ten = np.asarray(lengths, dtype=float).tolist()
+    L0s, rs = arm.kinematic_constants
+    out = []
+    for i in range(arm.n_segments):
+        t1, t2, t3 = ten[3 * i:3 * i + 3]
+        r, L0 = rs[i], L0s[i]
+        u = (t2 + t3 - 2.0 * t1) / (3.0 * r)
+        v = (t3 - t2) / (_SQRT3 * r)
+        phi_p = math.hypot(u, v)     # = phi·sinc(phi/2N); a few fixed-point steps solve for phi
+        phi = phi_p
+        for _ in range(6):
+            phi = phi_p / _sinc_f(phi / (2 * n_links))
+        c = _sinc_f(phi / (2 * n_links))
+        out += [t1 / c - L0, t2 / c - L0, t3 / c - L0]
+    return np.array(out)
 
 
 class _Geometry:
@@ -208,6 +230,11 @@ class SoftArmPhysics(dm_mujoco.Physics):
             self._act_axial = np.array([act(f"seg{i}_axial") for i in seg])
         self._disc = np.array([[m.site(f"seg{i}_disc{k}").id for k in range(n + 1)] for i in seg])
         self._tip = m.site("tip").id
+        # Chamber tendon j of segment i runs straight through the sites seg{i}_disc{k}_ch{j}, k = 0..N:
+        # its length is the polyline length of those sites (what mj_tendon computes, without the Jacobian).
+        self._ch_sites = np.array([[m.site(f"seg{i}_disc{k}_ch{j}").id for k in range(n + 1)]
+                                   for i in seg for j in (1, 2, 3)])
+        self._point_cache: dict = {}
         self._links = np.array([m.geom(f"seg{i}_link{k}").id for i in seg for k in range(1, n + 1)])
         obstacles = []
         while True:
@@ -218,6 +245,8 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._obstacles = np.array(obstacles, dtype=int)
         self._link_set = set(self._links.tolist())
         self._obstacle_set = set(obstacles)
+        self._obstacle_bounds = BoxBounds(m, self._obstacles)
+        self._link_rbound = m.geom_rbound[self._links][:, None].copy()
         self._jacp = np.zeros((3, m.nv))
         self._qpos_prev = np.zeros(m.nq)
         self._good_qpos = np.zeros(m.nq)
@@ -354,24 +383,32 @@ class SoftArmPhysics(dm_mujoco.Physics):
             mujoco.mj_differentiatePos(m, d.qvel, dt, self._qpos_prev, d.qpos)
             d.time += dt
             mujoco.mj_kinematics(m, d)
-            self._stale = "tendons"
+            self._stale = "com"
             return
         warn = d.warning.number          # live view of MuJoCo's warning counters
         if not self._healthy(warn):          # the state was broken from outside between steps
             self._diverge()
             return
-        for _ in range(int(nstep)):
+        # The steps run in C, in chunks between two PRB corrections (one chunk for the length plant);
+        # health is checked after each chunk and the last good state is the one after the previous call.
+        left = int(nstep)
+        while left > 0:
+            k = left
+            if self._correct:
+                phase = self._step_count % CORRECT_EVERY
+                if phase == 0:
+                    self._prb_correction()
+                k = min(left, CORRECT_EVERY - phase)
             t0 = d.time
-            if self._correct and self._step_count % CORRECT_EVERY == 0:
-                self._prb_correction()
-            self._step_count += 1
-            mujoco.mj_step(m, d)
+            mujoco.mj_step(m, d, k)
+            self._step_count += k
+            left -= k
             # MuJoCo resets the data on a bad qpos/qvel/qacc (time goes back, a counter goes up); RK4-like
             # blow-ups without a warning show as huge or non-finite velocities.
             if d.time <= t0 or not self._healthy(warn):
                 self._diverge()
                 return
-            self._save_good()
+        self._save_good()
         self._stale = True
 
     def _prb_correction(self) -> None:
@@ -425,17 +462,17 @@ class SoftArmPhysics(dm_mujoco.Physics):
         d.qacc[:] = 0.0
         self._status = "diverged"
         mujoco.mj_kinematics(self._m, d)
-        self._stale = "tendons"
+        self._stale = "com"
 
-    def _sync(self, tendons: bool = False) -> None:
-        """Bring position-dependent quantities up to date with qpos (cheap: kinematics only)."""
+    def _sync(self, com: bool = False) -> None:
+        """Bring position-dependent quantities up to date with qpos (cheap: kinematics, then the
+        com-based motion axes that Jacobians need)."""
         m, d = self._m, self._d
         if self._stale is True:
             mujoco.mj_kinematics(m, d)
-            self._stale = "tendons"
-        if tendons and self._stale == "tendons":
+            self._stale = "com"
+        if com and self._stale == "com":
             mujoco.mj_comPos(m, d)
-            mujoco.mj_tendon(m, d)
             self._stale = False
 
     # --- read-outs -------------------------------------------------------------------------------
@@ -446,14 +483,21 @@ class SoftArmPhysics(dm_mujoco.Physics):
 
     def tip_velocity(self) -> np.ndarray:
         """World velocity of the arm tip, m/s, (3,)."""
-        self._sync(tendons=True)
+        self._sync(com=True)
         mujoco.mj_jacSite(self._m, self._d, self._jacp, None, self._tip)
         return self._jacp @ self._d.qvel
 
     def chamber_lengths(self) -> np.ndarray:
         """Measured chamber length changes l_ij of the rod, m, (3N,) (polyline lengths, arc-corrected)."""
-        self._sync(tendons=True)
-        return lengths_from_tendons(self.arm, self._d.ten_length[self._ten_ch], self.links_per_segment)
+        self._sync()
+        return lengths_from_tendons(self.arm, self.chamber_tendon_lengths(), self.links_per_segment)
+
+    def chamber_tendon_lengths(self) -> np.ndarray:
+        """Lengths of the chamber tendons (polylines through their disc sites), m, (3N,)."""
+        self._sync()
+        p = self._d.site_xpos[self._ch_sites]             # (3N, N+1, 3)
+        seg = p[:, 1:] - p[:, :-1]
+        return np.sqrt(np.einsum("ijk,ijk->ij", seg, seg)).sum(axis=1)
 
     def base_position(self) -> np.ndarray:
         """Planar-base position (x0, y0), m, (2,); zeros for a fixed base."""
@@ -467,30 +511,34 @@ class SoftArmPhysics(dm_mujoco.Physics):
         Between two discs the backbone is the cubic Hermite curve of the disc centres and tangents.
         """
         self._sync()
-        d, n = self._d, self.links_per_segment
-        out = np.empty((len(points), 3))
-        for row, (section, xi) in enumerate(points):
-            if not 1 <= int(section) <= self.arm.n_segments or not 0.0 <= float(xi) <= 1.0:
+        key = tuple((int(a), float(b)) for a, b in points) if not isinstance(points, tuple) else points
+        plan = self._point_cache.get(key)
+        if plan is None:
+            plan = self._point_cache[key] = self._point_plan(key)
+        s0, s1, h = plan
+        d = self._d
+        p0, p1 = d.site_xpos[s0], d.site_xpos[s1]
+        t0 = d.site_xmat[s0][:, 2::3]                     # disc z axes (third column of xmat)
+        t1 = d.site_xmat[s1][:, 2::3]
+        c = np.sqrt(((p1 - p0) ** 2).sum(axis=1))[:, None]
+        return h[:, 0:1] * p0 + h[:, 1:2] * c * t0 + h[:, 2:3] * p1 + h[:, 3:4] * c * t1
+
+    def _point_plan(self, points):
+        """Disc sites and Hermite weights (h00, h10, h01, h11) of backbone points, for body_points."""
+        n = self.links_per_segment
+        s0, s1, h = [], [], []
+        for section, xi in points:
+            section, xi = int(section), float(xi)
+            if not 1 <= section <= self.arm.n_segments or not 0.0 <= xi <= 1.0:
                 raise ValueError(f"point ({section}, {xi}) is not (section in 1..{self.arm.n_segments}, "
                                  "xi in [0, 1])")
-            x = float(xi) * n
+            x = xi * n
             k = min(int(x), n - 1)
             t = x - k
-            s0, s1 = self._disc[int(section) - 1, k], self._disc[int(section) - 1, k + 1]
-            p0, p1 = d.site_xpos[s0], d.site_xpos[s1]
-            if t == 0.0:
-                out[row] = p0
-                continue
-            if t == 1.0:
-                out[row] = p1
-                continue
-            t0 = d.site_xmat[s0].reshape(3, 3)[:, 2]
-            t1 = d.site_xmat[s1].reshape(3, 3)[:, 2]
-            c = np.linalg.norm(p1 - p0)
-            h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
-            h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
-            out[row] = h00 * p0 + h10 * c * t0 + h01 * p1 + h11 * c * t1
-        return out
+            s0.append(self._disc[section - 1, k])
+            s1.append(self._disc[section - 1, k + 1])
+            h.append((2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2))
+        return np.array(s0, dtype=int), np.array(s1, dtype=int), np.array(h, dtype=float).reshape(-1, 4)
 
     def backbone_point(self, section: int, xi: float) -> np.ndarray:
         """World position of the backbone point (section, xi), m, (3,)."""
@@ -527,8 +575,16 @@ class SoftArmPhysics(dm_mujoco.Physics):
             return math.inf
         self._sync()
         m, d = self._m, self._d
+        # Pairs in the order of a lower bound (link bounding sphere to obstacle bounding box); stop once
+        # the bound passes the best distance found: the exact minimum at a few mj_geomDistance calls.
+        lower = self._obstacle_bounds(d, d.geom_xpos[self._links]) - self._link_rbound
+        order = np.argsort(lower, axis=None).tolist()
+        flat = lower.ravel().tolist()
+        n_obs = len(self._obstacles)
         best = math.inf
-        for g in self._links:
-            for o in self._obstacles:
-                best = min(best, mujoco.mj_geomDistance(m, d, int(g), int(o), DISTMAX, self._fromto))
+        for idx in order:
+            if flat[idx] >= best:
+                break
+            g, o = self._links[idx // n_obs], self._obstacles[idx % n_obs]
+            best = min(best, mujoco.mj_geomDistance(m, d, int(g), int(o), DISTMAX, self._fromto))
         return best

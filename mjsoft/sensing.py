@@ -14,8 +14,38 @@ policy needs a buffer (../shared/design/mfi_notes.md, item 15).
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
+
+
+class BoxBounds:
+    """Distances from points to the bounding boxes ``geom_aabb`` of some geoms, each in its geom's frame.
+
+    The distance to a geom's bounding box is a lower bound of the distance to the geom, exact for a
+    box; 0 inside the box. Needs the geoms' world poses (mj_kinematics).
+    """
+
+    def __init__(self, model: mujoco.MjModel, geoms):
+        self.geoms = np.asarray(geoms, dtype=int).reshape(-1)
+        aabb = model.geom_aabb[self.geoms]
+        self.centre = aabb[:, None, :3].copy()               # (G, 1, 3)
+        self.half = aabb[:, None, 3:].copy()
+
+    def __call__(self, data: mujoco.MjData, points: np.ndarray) -> np.ndarray:
+        """(K, 3) world points -> (K, G) distances, m."""
+        g = self.geoms
+        rot = data.geom_xmat[g].reshape(-1, 3, 3)             # (G, 3, 3) world <- geom
+        rel = points[None, :, :] - data.geom_xpos[g][:, None, :]
+        local = np.abs(rel @ rot - self.centre) - self.half   # (G, K, 3), geom frame
+        np.maximum(local, 0.0, out=local)
+        return np.sqrt((local * local).sum(axis=2)).T
+
+
+def aabb_distance(model: mujoco.MjModel, data: mujoco.MjData, geoms, points: np.ndarray) -> np.ndarray:
+    """Distance from each point (K, 3) to each geom's bounding box, m, (K, G) (see :class:`BoxBounds`)."""
+    return BoxBounds(model, geoms)(data, np.asarray(points, dtype=float))
 
 
 class ClosestPointSensor:
@@ -35,6 +65,7 @@ class ClosestPointSensor:
         self.cutoff = float(cutoff)
         self.margin = float(margin)
         self._fromto = np.zeros(6)
+        self._bounds = BoxBounds(model, self.obstacles)
 
     def sense(self, data: mujoco.MjData, points: np.ndarray):
         """Closest points for query points (K, 3) -> (closest (K, 3), valid (K,), distance (K,)).
@@ -49,27 +80,38 @@ class ClosestPointSensor:
         if not self.obstacles:
             return closest, np.zeros(K), dist
         m, d = data.model, data
+        reach = self.cutoff + self.margin + self.probe_radius
+        # Only pairs that can be within reach go to mj_geomDistance (bounding-box lower bound).
+        near = (self._bounds(d, points) < reach + self.probe_radius).tolist()     # (K, G)
+        if not any(any(row) for row in near):
+            return closest, np.zeros(K), dist
         xpos = d.geom_xpos[self.probe]
         saved = xpos.copy()
-        reach = self.cutoff + self.margin + self.probe_radius
         fromto = self._fromto
-        for k in range(K):
+        margin, cutoff, offset = self.margin, self.cutoff, self.probe_radius - self.margin
+        obstacles, probe = self.obstacles, self.probe
+        for k, row in enumerate(near):
+            if not any(row):
+                continue
             xpos[:] = points[k]
-            best = np.inf
-            for g in self.obstacles:
-                r = mujoco.mj_geomDistance(m, d, self.probe, g, reach, fromto)
+            best, point = math.inf, None
+            for j, hit in enumerate(row):
+                if not hit:
+                    continue
+                r = mujoco.mj_geomDistance(m, d, probe, obstacles[j], reach, fromto)
                 if r < best and r < reach:
-                    best = r
-                    closest[k] = fromto[3:]
-            if np.isfinite(best):
-                dist[k] = best + self.probe_radius - self.margin
+                    best, point = r, fromto[3:].tolist()
+            if point is None or best + offset >= cutoff:
+                continue
+            dist[k] = best + offset
+            if margin:
+                # The closest point of the inflated obstacle: margin closer, along the surface normal.
+                px, py, pz = points[k].tolist()
+                vx, vy, vz = px - point[0], py - point[1], pz - point[2]
+                n = math.sqrt(vx * vx + vy * vy + vz * vz)
+                if n > 1e-12:
+                    point = [point[0] + margin * vx / n, point[1] + margin * vy / n, point[2] + margin * vz / n]
+            closest[k] = point
         xpos[:] = saved
-        valid = dist < self.cutoff
-        if self.margin:
-            # The closest point of the inflated obstacle: margin closer, along the surface normal.
-            v = points - closest
-            n = np.linalg.norm(v, axis=1, keepdims=True)
-            ok = valid & (n[:, 0] > 1e-12)
-            closest[ok] += self.margin * v[ok] / n[ok]
-        closest[~valid] = 0.0
-        return closest, valid.astype(float), np.where(valid, dist, np.inf)
+        valid = np.isfinite(dist)
+        return closest, valid.astype(float), dist

@@ -46,7 +46,8 @@ class Navigate(base.Task):
         self.spec_task = task
         arm = task.arm
         params = MFIParams.from_dict(task.controller_overrides("mfi"))
-        self.points = kinematics.active_points(arm, params.active_points_per_segment)
+        self.points = tuple((int(a), float(b))
+                            for a, b in kinematics.active_points(arm, params.active_points_per_segment))
         self.cutoff = params.r_l2
         self.margin = task.sensing_margin if task.sensing_margin is not None \
             else max(s.outer_radius for s in arm.segments) + SENSING_EXTRA_MARGIN

@@ -179,3 +179,29 @@ def test_tip_fast_path_against_spec_jacobian():
     case = next(c for c in DATA["jacobians"] if c["section"] == 3 and c["xi"] == 1.0 and c["note"] == "general")
     _, J = K.tip_pose_jacobian(SIM3, case["q"])
     np.testing.assert_allclose(J, case["J_pos"], rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("case", DATA["jacobians"], ids=lambda c: f"{c['note']}-s{c['section']}")
+def test_position_jacobians_fast_path_against_spec_vectors(case):
+    pos, J = K.position_jacobians(SIM3, case["q"], [(case["section"], case["xi"])])
+    np.testing.assert_allclose(J[0], case["J_pos"], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(pos[0], K.point_transform(SIM3, case["q"], case["section"], case["xi"])[:3, 3],
+                               atol=1e-14)
+
+
+@pytest.mark.parametrize("arm_name", ["sim3", "proto2"])
+@pytest.mark.parametrize("base", [None, (0.07, -0.03)])
+def test_position_jacobians_equal_general_chain_and_central_difference(arm_name, base):
+    arm = load_arm(arm_name)
+    rng = np.random.default_rng(5)
+    pts = [(arm.n_segments, 1.0), (1, 0.0), (1, 0.35), (2, 1.0), (2, 0.8), (arm.n_segments, 0.5)]
+    for q in [np.zeros(arm.n_chambers)] + list(rng.uniform(arm.q_min, arm.q_max, size=(6, arm.n_chambers))):
+        pos, J = K.position_jacobians(arm, q, pts, base)
+        ref_pos, ref_J, _, _ = K.points_and_jacobians(arm, q, pts, base)
+        np.testing.assert_allclose(pos, ref_pos, atol=1e-14)
+        np.testing.assert_allclose(J, ref_J, atol=1e-12)
+    s, xi = pts[-1]
+    off = 2 if base is not None else 0
+    np.testing.assert_allclose(J[-1][:, off:], _central(arm, q, s, xi, base), atol=1e-6)
+    with pytest.raises(ValueError, match="section in 1.."):
+        K.position_jacobians(arm, q, [(arm.n_segments + 1, 0.5)], base)

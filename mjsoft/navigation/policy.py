@@ -145,7 +145,7 @@ class ReactivePolicy:
         # Jacobians at the commanded q: tip and, if any, the active point (one batched call).
         base_xy = q[:2] if self._off else None
         pts = [self._tip_point] if k < 0 else [self._tip_point, self.points[k]]
-        _, Jp, _, _ = kinematics.points_and_jacobians(self.arm, q[self._off:], pts, base_xy)
+        _, Jp = kinematics.position_jacobians(self.arm, q[self._off:], pts, base_xy)
         J_t = Jp[0]
 
         # Tip: Eq. (18) (or the APF field), integrated p_dot(t + dt) = p_dot(t) + F dt (Sec. IV).
