@@ -74,3 +74,31 @@ def test_cli_run_json(tmp_path):
     m = json.loads(out.read_text())
     assert METRIC_KEYS <= set(m) and m["controller"] == "apf" and m["plant"] == "kinematic"
     assert "record:" in res.stdout
+
+
+def test_on_step_tape_replays_the_same_physics_steps():
+    """What `bench episode` times as "raw": the episode's start state and per-step ctrl, replayed with
+    bare mj_step, land on the episode's final state exactly (length plant)."""
+    import mujoco
+
+    from mjsoft import suite
+
+    task = tasks.load_task("plane").with_plant("length")
+    env = suite.make_environment(task, random=0, time_limit=0.5)
+    tape = {"ctrl": []}
+
+    def on_step(ph):
+        if "start" not in tape:
+            tape["start"] = mujoco.MjData(ph.model.ptr)
+            mujoco.mj_copyData(tape["start"], ph.model.ptr, ph.data.ptr)
+        else:
+            tape["ctrl"].append(ph.data.ctrl.copy())
+
+    m, _ = run_episode(task, "mfi", env=env, out_dir=None, log_steps=False, on_step=on_step)
+    assert len(tape["ctrl"]) == m["steps"] == 50
+    d = tape["start"]
+    for ctrl in tape["ctrl"]:
+        d.ctrl[:] = ctrl
+        mujoco.mj_step(env.physics.model.ptr, d, env._n_sub_steps)
+    np.testing.assert_array_equal(d.qpos, env.physics.data.qpos)
+    assert d.time == env.physics.data.time
