@@ -13,7 +13,8 @@ Atomicity: :class:`RecordWriter` writes into a hidden temporary sibling folder, 
 temporary name then ``os.replace``; on success the folder is renamed to its final name. An exception or
 Ctrl-C inside the ``with`` block leaves ``<name>.partial`` holding what was logged, with
 ``metrics.json`` status "interrupted". A killed process (SIGKILL, power cut) can only leave the hidden
-``.<name>.tmp-<pid>`` folder, never a final-named folder with a corrupt file.
+``.<name>.tmp-<pid>-*`` folder, never a final-named folder with a corrupt file; the next record written
+to the same folder removes such leftovers of processes that no longer run.
 """
 
 from __future__ import annotations
@@ -231,6 +232,7 @@ class RecordWriter:
     def __enter__(self) -> RecordWriter:
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
+            remove_stale_temporaries(self.out_dir)
             self._tmp = pathlib.Path(tempfile.mkdtemp(prefix=f".{self.name}.tmp-{os.getpid()}-",
                                                       dir=self.out_dir))
         except OSError as err:
@@ -434,11 +436,28 @@ def load_record(path: str | os.PathLike) -> Record:
                   metrics=metrics)
 
 
+_STALE = re.compile(r"^\..+\.tmp-(\d+)-")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:          # it exists, owned by someone else
+        return True
+    return True
+
+
 def remove_stale_temporaries(out_dir: str | os.PathLike) -> list[pathlib.Path]:
-    """Delete hidden ``.<name>.tmp-*`` folders left by killed runs; returns what was removed."""
+    """Delete the hidden ``.<name>.tmp-<pid>-*`` folders left in ``out_dir`` by killed runs (their
+    process no longer runs; a running writer's folder is kept); returns what was removed.
+    :class:`RecordWriter` calls it on entry."""
     removed = []
     for p in pathlib.Path(out_dir).glob(".*.tmp-*"):
-        if p.is_dir():
-            shutil.rmtree(p, ignore_errors=True)
-            removed.append(p)
+        m = _STALE.match(p.name)
+        if m is None or not p.is_dir() or int(m.group(1)) == os.getpid() or _alive(int(m.group(1))):
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        removed.append(p)
     return removed

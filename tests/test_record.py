@@ -146,9 +146,34 @@ def test_invalid_log_fails_at_the_end_of_the_run_not_at_load(tmp_path):
 
 
 def test_stale_temporaries_are_hidden_and_removable(tmp_path):
-    (tmp_path / ".run.tmp-123-abc").mkdir()
-    assert [p.name for p in remove_stale_temporaries(tmp_path)] == [".run.tmp-123-abc"]
-    assert list(tmp_path.iterdir()) == []
+    import os
+    import subprocess
+    import sys
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    dead_pid = int(dead.stdout)
+    (tmp_path / f".run.tmp-{dead_pid}-abc").mkdir()
+    (tmp_path / f".live.tmp-{os.getpid()}-xyz").mkdir()         # a writer that still runs: kept
+    assert [p.name for p in remove_stale_temporaries(tmp_path)] == [f".run.tmp-{dead_pid}-abc"]
+    assert [p.name for p in tmp_path.iterdir()] == [f".live.tmp-{os.getpid()}-xyz"]
+
+
+def test_a_new_record_sweeps_leftovers_of_killed_runs(tmp_path):
+    """SIGKILL mid-run leaves the hidden working folder; the next record in that folder removes it."""
+    import signal
+    import subprocess
+    import sys
+
+    code = ("import sys, time; from mjsoft.record import RecordWriter\n"
+            "w = RecordWriter(sys.argv[1], 'killed').__enter__(); print(w.path, flush=True); time.sleep(60)")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    left = proc.stdout.readline().strip()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert left and (tmp_path / left.split("/")[-1]).is_dir()
+    write(tmp_path, "next")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["next"]
 
 
 @pytest.mark.parametrize("name", REQUIRED_FILES)
