@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 
 from mjsoft.errors import MjsoftError
@@ -47,7 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("MUJOCO_GL", "egl")  # read by mujoco/dm_control at import
+    from mjsoft.gl import choose_backend
+
+    choose_backend()  # MUJOCO_GL, read by mujoco/dm_control at import: egl, else osmesa, else none
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

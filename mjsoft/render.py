@@ -8,7 +8,8 @@ valid sensed closest point (orange sphere with a connector to the arm point it w
 
 Settings for a CPU-only machine (Mesa llvmpipe through EGL): shadows and reflections off,
 ``visual.quality.offsamples = 0`` (no MSAA); the shadow map is what costs (../shared/design/
-mujoco4_notes.md). ``MUJOCO_GL`` defaults to egl; where EGL cannot make a context, OSMesa is tried.
+mujoco4_notes.md). ``MUJOCO_GL`` defaults to egl, else osmesa (:mod:`mjsoft.gl`); where EGL cannot make
+a context at render time, OSMesa is tried.
 Videos go through mediapy and the ffmpeg binary that imageio-ffmpeg ships.
 """
 
@@ -22,7 +23,9 @@ import sys
 import time as _time
 from collections.abc import Sequence
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first mujoco import
+from mjsoft.gl import choose_backend  # noqa: I001 - must precede the first mujoco import
+
+choose_backend()
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402

@@ -1,0 +1,53 @@
+"""The offscreen OpenGL backend (``MUJOCO_GL``), chosen before mujoco and dm_control are imported.
+
+Both libraries read ``MUJOCO_GL`` once, at import, and dm_control fails its *import* when the named
+backend cannot start (``MUJOCO_GL=egl`` without a working EGL display raises ImportError from
+``import dm_control.mujoco``), after which PyOpenGL is bound to that platform for the process. So the
+choice is made first, in a subprocess probe of dm_control's own renderer import:
+
+1. ``MUJOCO_GL`` set by the user: kept as it is;
+2. otherwise ``egl`` (headless, GPU or Mesa llvmpipe), else ``osmesa`` (libosmesa6), else
+   ``disable``: simulation works, rendering reports one clear error.
+
+The probe costs about 0.3 s per backend and runs once per process, only when ``MUJOCO_GL`` is unset.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+BACKENDS = ("egl", "osmesa")
+_PROBE = {
+    "egl": "from dm_control._render.pyopengl import egl_renderer",
+    "osmesa": "from dm_control._render.pyopengl import osmesa_renderer",
+}
+
+
+def probe(backend: str, env: dict | None = None) -> bool:
+    """Whether dm_control can start the ``backend`` renderer (``egl`` | ``osmesa``), in a subprocess."""
+    if backend not in _PROBE:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    env = dict(os.environ if env is None else env, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+    try:
+        proc = subprocess.run([sys.executable, "-c", _PROBE[backend]], env=env, capture_output=True, timeout=60)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return proc.returncode == 0
+
+
+def choose_backend() -> str:
+    """Set ``MUJOCO_GL`` if unset (see the module doc) and return it.
+
+    Once mujoco or dm_control is imported the choice is fixed: nothing is changed then.
+    """
+    current = os.environ.get("MUJOCO_GL")
+    if current is not None or "mujoco" in sys.modules or "dm_control" in sys.modules:
+        return current or ""
+    for backend in BACKENDS:
+        if probe(backend):
+            os.environ["MUJOCO_GL"] = backend
+            return backend
+    os.environ["MUJOCO_GL"] = "disable"
+    return "disable"
