@@ -75,8 +75,8 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
                                  "control_dt": task.control_dt, "physics_timestep": physics.timestep(),
                                  "n_sub_steps": env._n_sub_steps, **(params or {})})
         log.set_static(goal=np.asarray(sampled.goal))
-        q_lo, q_hi = arm.q_min, arm.q_max
-        tip_prev = physics.tip_position()
+        q_lo, q_hi = arm.q_min.tolist(), arm.q_max.tolist()
+        tip_prev = physics.tip_position().tolist()
         stats = {"path": 0.0, "collisions": 0, "clearance": math.inf, "violation": 0.0, "ctrl_s": 0.0}
         q_cmd = np.concatenate([sampled.start_base, sampled.start_q]) if off else np.asarray(sampled.start_q)
 
@@ -104,15 +104,17 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
             rate = (action - q_cmd) / task.control_dt
             q_cmd = np.asarray(action, dtype=float)
             ts = env.step(action)
-            tip = ts.observation["tip_position"]
-            stats["path"] += float(np.linalg.norm(tip - tip_prev))
+            tip = ts.observation["tip_position"].tolist()
+            stats["path"] += math.dist(tip, tip_prev)
             tip_prev = tip
-            contacts = physics.arm_obstacle_contacts()
-            stats["collisions"] += int(contacts > 0)
-            if sampled.obstacles:
-                stats["clearance"] = min(stats["clearance"], physics.min_clearance())
-            qm = ts.observation["chamber_lengths"]
-            stats["violation"] = max(stats["violation"], float(np.max(np.maximum(q_lo - qm, qm - q_hi))), 0.0)
+            # Contact = a link's signed distance to an obstacle below zero (geom margins are 0, so this
+            # is where mj_collision reports a contact; one distance pass serves both metrics).
+            clearance = physics.min_clearance() if sampled.obstacles else math.inf
+            contacts = clearance < 0.0
+            stats["collisions"] += int(contacts)
+            stats["clearance"] = min(stats["clearance"], clearance)
+            qm = ts.observation["chamber_lengths"].tolist()
+            stats["violation"] = max(stats["violation"], max(max(a - x, x - b) for x, a, b in zip(qm, q_lo, q_hi)))
             code = record.RUNNING
             if physics.status != "ok":
                 code = record.DIVERGED

@@ -291,11 +291,11 @@ class SoftArmPhysics(dm_mujoco.Physics):
         a = np.asarray(action, dtype=float)
         if a.shape != (self.arm.n_action,):
             raise ValueError(f"action must have shape ({self.arm.n_action},), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError("action contains NaN or inf")
         if self._status != "ok":
             return
-        self._command = np.clip(a, self._low, self._high)
+        self._command = np.minimum(np.maximum(a, self._low), self._high)      # clip
         self._apply(self._command)
 
     def _split(self, a):

@@ -25,7 +25,6 @@ import pathlib
 import numpy as np
 from dm_control.rl import control
 from dm_control.suite import base
-from dm_control.utils import rewards
 from dm_env import specs
 
 from mjsoft import kinematics, tasks
@@ -36,6 +35,8 @@ from mjsoft.sensing import ClosestPointSensor
 # Obstacle inflation for sensing: the backbone points sit an arm radius inside the surface, and a
 # plate edge can pass between two active points (../shared/design/mfi_notes.md, item 15).
 SENSING_EXTRA_MARGIN = 0.008   # m, on top of the arm's outer radius
+REWARD_MARGIN = 0.1            # m beyond the goal tolerance where the reward has fallen to ...
+REWARD_VALUE_AT_MARGIN = 0.1   # ... this value (dm_control's rewards.tolerance, linear sigmoid)
 
 
 class Navigate(base.Task):
@@ -110,19 +111,24 @@ class Navigate(base.Task):
         obs["tip_velocity"] = physics.tip_velocity()
         obs["chamber_lengths"] = physics.chamber_lengths()
         obs["base_position"] = physics.base_position()
-        obs["goal"] = np.asarray(self.sampled.goal, dtype=float)
+        obs["goal"] = np.array(self.sampled.goal, dtype=float)
         obs["body_points"] = query[1:].copy()
         obs["sensed_points"] = closest
         obs["sensed_valid"] = valid
         return obs
 
     def goal_distance(self, physics: SoftArmPhysics) -> float:
-        return float(np.linalg.norm(physics.tip_position() - np.asarray(self.sampled.goal)))
+        return math.dist(physics.tip_position().tolist(), self.sampled.goal)
 
     def get_reward(self, physics: SoftArmPhysics):
+        """1 inside the goal tolerance, falling linearly to 0.1 at 0.1 m beyond it and to 0 at 0.111 m:
+        ``dm_control.utils.rewards.tolerance(d, bounds=(0, tol), margin=0.1, sigmoid="linear")``, in floats."""
         d = self._distance if self._distance is not None else self.goal_distance(physics)
-        return rewards.tolerance(d, bounds=(0.0, self.sampled.tolerance),
-                                 margin=0.1, sigmoid="linear")
+        excess = d - self.sampled.tolerance
+        if excess <= 0.0:
+            return 1.0
+        scaled = (1.0 - REWARD_VALUE_AT_MARGIN) * excess / REWARD_MARGIN
+        return 1.0 - scaled if scaled < 1.0 else 0.0
 
     def get_termination(self, physics: SoftArmPhysics):
         if physics.status != "ok":

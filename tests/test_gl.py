@@ -90,7 +90,8 @@ def test_osmesa_fallback_renders_the_frame_egl_renders(tmp_path):
     if not gl.probe("egl"):
         pytest.skip("no EGL to compare with")
     code = ("import sys, numpy as np; from mjsoft import render; import mujoco\n"
-            "from mjsoft.arm import load_arm; from mjsoft.physics import SoftArmPhysics; from mjsoft.scene import Scene\n"
+            "from mjsoft.arm import load_arm; from mjsoft.physics import SoftArmPhysics\n"
+            "from mjsoft.scene import Scene\n"
             "ph = SoftArmPhysics.build(load_arm('sim3'), Scene(), plant='kinematic')\n"
             "r = render.make_renderer(ph.model.ptr, 64, 48); mujoco.mj_forward(ph.model.ptr, ph.data.ptr)\n"
             "r.update_scene(ph.data.ptr, camera='front'); np.save(sys.argv[1], r.render()); r.close()\n"

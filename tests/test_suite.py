@@ -138,3 +138,16 @@ def test_obstacle_euler_is_mujoco_convention_in_radians():
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
     np.testing.assert_allclose(ph.named.data.geom_xmat["obstacle0"], d.geom_xmat[0], atol=1e-12)
+
+
+def test_reward_is_dm_control_linear_tolerance():
+    from dm_control.utils import rewards
+
+    env = suite.load("sim3", "plane", task_kwargs={"plant": "kinematic", "random": 0})
+    env.reset()
+    task = env.task
+    tol = task.sampled.tolerance
+    for d in np.concatenate([[0.0, tol, tol + 1e-12], np.linspace(0.0, 0.2, 201)]):
+        task._distance = float(d)
+        ref = rewards.tolerance(float(d), bounds=(0.0, tol), margin=0.1, sigmoid="linear")
+        assert task.get_reward(env.physics) == pytest.approx(float(ref), abs=1e-12)
