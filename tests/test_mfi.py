@@ -178,3 +178,52 @@ def test_actions_stay_finite_and_in_bounds_on_random_and_degenerate_input(cls_na
             assert np.all(a >= lo) and np.all(a <= hi)
             if i % 10 == 9:
                 pol.reset()
+
+
+def _guard_case(rng, pol, rows, radii):
+    """A random mid-range configuration with body points ``rows`` sensed at distances ``radii``, each
+    in a random direction; returns (observation, q, [(point, n)])."""
+    span = SIM3.q_max - SIM3.q_min
+    q = rng.uniform(SIM3.q_min + 0.3 * span, SIM3.q_max - 0.3 * span)
+    obs = observation(SIM3, q, goal=(0.15, -0.1, 0.3))
+    sensed, pts = {}, []
+    for i, r in zip(rows, radii):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        sensed[1 + i] = obs["body_points"][i] + r * n
+        pts.append((pol.points[i], n))
+    return observation(SIM3, q, goal=(0.15, -0.1, 0.3), sensed=sensed), q, pts
+
+
+@pytest.mark.parametrize("guard_points,rows", [("closest", (4,)), ("all", (4, 3))])
+def test_body_guard_is_a_barrier_inside_the_box(guard_points, rows):
+    # The active point satisfies dr/dt >= -K_guard (r - r_guard) whenever the rate box allows it,
+    # also below r_guard, where that means moving away (the guard pushes it back out); with
+    # guard_points = "all" every other sensed point inside r_guard_on keeps dr/dt >= -K_guard r.
+    from scipy.optimize import linprog
+
+    prm = {"K_guard": 2.0, "r_guard": 0.012, "r_guard_on": 0.03, "guard_points": guard_points}
+    rng = np.random.default_rng(3)
+    checked = 0
+    for trial in range(40):
+        r = (0.006, 0.02)[trial % 2]                        # below r_guard: a retreat is demanded
+        radii = (r, r + 0.004)[:len(rows)]                  # rows[0] is the active point
+        pol = MFIPolicy(SIM3, params=prm)
+        obs, q, pts = _guard_case(rng, pol, rows, radii)
+        a = pol(obs)
+        assert pol.last_info["active_index"] == rows[0]
+        assert [i for i, _ in pol.last_info["guarded"]] == list(rows)
+        qdot = (a - q) / pol.dt
+        J = kinematics.points_and_jacobians(SIM3, q, [p for p, _ in pts])[1]
+        G = np.array([Ji.T @ n for Ji, (_, n) in zip(J, pts)])
+        bound = prm["K_guard"] * (np.array(radii) - np.r_[prm["r_guard"], np.zeros(len(rows) - 1)])
+        lo = np.maximum((SIM3.q_min - q) / pol.dt, -pol.params.qdot_max)
+        hi = np.minimum((SIM3.q_max - q) / pol.dt, pol.params.qdot_max)
+        feas = linprog(np.zeros(SIM3.n_action), A_ub=G, b_ub=bound - 1e-6, bounds=list(zip(lo, hi)))
+        if feas.status != 0:
+            continue
+        checked += 1
+        assert np.all(G @ qdot <= bound + 1e-9), (trial, G @ qdot, bound)
+        if r < prm["r_guard"]:
+            assert G[0] @ qdot < 0.0                        # the active point moves away
+    assert checked >= 30

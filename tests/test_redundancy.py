@@ -145,3 +145,56 @@ def test_box_dls_warm_start_gives_the_same_optimum():
         ref, _ = rd.box_dls(A, b2, lo, hi, MU)
         x, _ = rd.box_dls(A, b2, lo, hi, MU, warm=warm)
         np.testing.assert_allclose(x, ref, atol=1e-12)
+
+
+def _qp_reference(q0, G, b, lo, hi):
+    """min |q - q0|^2 s.t. G q <= b, lo <= q <= hi, by SLSQP (the reference)."""
+    from scipy.optimize import minimize
+
+    cons = [{"type": "ineq", "fun": lambda q, g=g, bi=bi: bi - g @ q, "jac": lambda q, g=g: -g}
+            for g, bi in zip(G, b)]
+    res = minimize(lambda q: float((q - q0) @ (q - q0)), np.clip(q0, lo, hi), jac=lambda q: 2 * (q - q0),
+                   bounds=list(zip(lo, hi)), constraints=cons, method="SLSQP",
+                   options={"ftol": 1e-14, "maxiter": 500})
+    return res.x
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_halfspace_box_is_the_projection(seed):
+    rng = np.random.default_rng(seed)
+    n = 9
+    for _ in range(20):
+        lo = -rng.uniform(0.0, 0.02, n)
+        hi = rng.uniform(0.0, 0.02, n)
+        lo[rng.random(n) < 0.3] = 0.0                       # chambers on a bound
+        q0 = rng.uniform(lo, hi)
+        g = rng.normal(size=n)
+        b = float(g @ q0) - rng.uniform(0.0, 0.02)          # q0 violates the half-space
+        q, nu = rd.halfspace_box(q0, g, b, lo, hi)
+        assert np.all(q >= lo) and np.all(q <= hi) and nu >= 0.0
+        np.testing.assert_allclose(q, np.clip(q0 - nu * g, lo, hi), atol=1e-15)   # optimality conditions
+        best = float(np.clip(-np.sign(g) * np.inf, lo, hi) @ g)                  # smallest g.q in the box
+        if best <= b - 1e-12:                               # feasible: on the boundary, the reference optimum
+            assert abs(g @ q - b) <= 1e-12
+            np.testing.assert_allclose(q, _qp_reference(q0, g[None], [b], lo, hi), atol=1e-7)
+        else:                                               # infeasible: the corner minimising g.q
+            assert g @ q == pytest.approx(best, abs=1e-12)
+    q0 = np.zeros(n)
+    q, nu = rd.halfspace_box(q0, np.ones(n), 1.0, -np.ones(n), np.ones(n))
+    assert nu == 0.0 and np.array_equal(q, q0)             # already inside: unchanged
+
+
+def test_guard_project_several_rows_matches_the_reference():
+    rng = np.random.default_rng(7)
+    n = 9
+    for _ in range(20):
+        lo, hi = -np.full(n, 0.02), np.full(n, 0.02)
+        lo[:3] = 0.0                                        # three chambers on l_min
+        q0 = rng.uniform(lo, hi)
+        G = rng.normal(size=(3, n))
+        b = G @ q0 - rng.uniform(-0.005, 0.02, 3)           # some rows violated
+        b = np.maximum(b, 1e-3)                             # q = 0 is inside: feasible
+        q = rd.guard_project(q0, G, b, lo, hi)
+        assert np.all(q >= lo) and np.all(q <= hi)
+        assert np.all(G @ q <= b + 1e-9)
+        np.testing.assert_allclose(q, _qp_reference(q0, G, b, lo, hi), atol=1e-6)

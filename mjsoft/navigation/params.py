@@ -37,11 +37,13 @@ class CommonParams:
     K_Dz: float = 1.0             # s^-1, damping of the z rate
     z_max: float = 0.02           # m/s, saturation of each z_i (anti wind-up)
     qdot_max: float = 0.02        # m/s, rate limit of every chamber (and base coordinate), part of the box
-    # Body guard (not in the paper): inside r_guard_on of the active point's obstacle, the smallest
-    # change of the rates keeps its approach below K_guard (r - r_guard), over the tip task (notes 14-15).
-    K_guard: float = 1.0          # s^-1 (0 switches the guard off)
+    # Body guard (not in the paper): every sensed body point inside r_guard_on of its obstacle keeps
+    # the barrier condition dr/dt >= -K_guard (r - r_guard) (pushed back out below r_guard), by the
+    # smallest change of the rates inside the box, over the tip task (notes 14-15, docs/navigation.md).
+    K_guard: float = 3.0          # s^-1 (0 switches the guard off)
     r_guard: float = 0.012        # m, about the body radius (11.5 mm for sim3)
     r_guard_on: float = 0.03      # m
+    guard_points: str = "all"     # "all" sensed body points inside r_guard_on, or the "closest" only
     mode: str = "auto"            # "full" (24), "tip_only" (q_dot = q_dot_t), "auto": tip_only if N < 3
     limits: str = "active_set"    # "active_set" (limit-aware, default) or "clip" (clip-only baseline)
 
@@ -108,7 +110,8 @@ class CommonParams:
         return dataclasses.asdict(self)
 
 
-_CHOICES = {"mode": MODES, "limits": LIMIT_MODES, "tip_current_xy": ("up", "always", "never")}
+_CHOICES = {"mode": MODES, "limits": LIMIT_MODES, "guard_points": ("all", "closest"),
+            "tip_current_xy": ("up", "always", "never")}
 # Gains that may be switched off.
 _MAY_BE_ZERO = {"K_guard", "r_guard", "damping", "K_pz_norm", "K_pz0_norm", "K_Dz", "z_max", "K_omega",
                 "K_D", "c", "c_perp", "K_damp", "eta", "head_on_sin"}

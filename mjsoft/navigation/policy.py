@@ -27,7 +27,7 @@ from mjsoft import kinematics
 from mjsoft.errors import MjsoftError
 from mjsoft.navigation import fields
 from mjsoft.navigation.params import CommonParams
-from mjsoft.navigation.redundancy import blend_weight, resolve
+from mjsoft.navigation.redundancy import blend_weight, guard_project, resolve
 
 _KEYS = ("tip_position", "chamber_lengths", "goal", "body_points", "sensed_points", "sensed_valid")
 
@@ -142,11 +142,32 @@ class ReactivePolicy:
                 if r_body >= prm.r_l2:
                     k, r_body = -1, math.inf
 
-        # Jacobians at the commanded q: tip and, if any, the active point (one batched call).
+        # The body points the guard watches (inside r_guard_on): the active point, and with
+        # guard_points = "all" every other sensed one.
+        guard_idx = []
+        if k >= 0 and prm.K_guard > 0.0 and r_body < prm.r_guard_on:
+            guard_idx.append((k, r_body))
+            if prm.guard_points == "all":
+                lim2 = prm.r_guard_on * prm.r_guard_on
+                for i, b in enumerate(body.tolist()):
+                    if vl[i + 1] and i != k:
+                        s0, s1, s2 = sl[i + 1]
+                        d0, d1, d2 = s0 - b[0], s1 - b[1], s2 - b[2]
+                        r2 = d0 * d0 + d1 * d1 + d2 * d2
+                        if r2 < lim2:
+                            guard_idx.append((i, math.sqrt(r2)))
+
+        # Jacobians at the commanded q: tip, the active point if any, then the other guarded points
+        # (one batched call).
         base_xy = q[:2] if self._off else None
         pts = [self._tip_point] if k < 0 else [self._tip_point, self.points[k]]
+        extra = [i for i, _ in guard_idx if i != k]
+        pts += [self.points[i] for i in extra]
         _, Jp, _, _ = kinematics.points_and_jacobians(self.arm, q[self._off:], pts, base_xy)
         J_t = Jp[0]
+        row = {i: 2 + j for j, i in enumerate(extra)}
+        row[k] = 1
+        guard_rows = [(i, r_i, Jp[row[i]]) for i, r_i in guard_idx]
 
         # Tip: Eq. (18) (or the APF field), integrated p_dot(t + dt) = p_dot(t) + F dt (Sec. IV).
         F_t, terms = self.tip_field(p, self._v_t, p_g, r_o_tip)
@@ -194,19 +215,26 @@ class ReactivePolicy:
                               damping=prm.damping, limits=prm.limits, tip_only=self.tip_only, warm=self._warm)
         self._warm = rinfo.pop("warm")
         guard = 0.0
-        if k >= 0 and prm.K_guard > 0.0 and r_body < prm.r_guard_on:
-            # Body guard (not in the paper): the tip task can drag the active point into an edge that
-            # the null space cannot avoid. Then the smallest change of the rates that keeps the
-            # point's approach below K_guard (r - r_guard) takes priority (the tip gives way along
-            # that one direction only), clipped back into the box.
-            n_o = (sensed[1 + k] - body[k]) / max(r_body, 1e-9)
-            g = J_b.T @ n_o
-            excess = float(g @ qdot) - prm.K_guard * max(r_body - prm.r_guard, 0.0)
-            gg = float(g @ g)
-            if excess > 0.0 and gg > 0.0:
-                qdot = np.minimum(np.maximum(qdot - (excess / gg) * g, lo), hi)     # clip
-                guard = excess
+        if guard_rows:
+            # Body guard (not in the paper; docs/navigation.md): the tip task can drag the body into an
+            # edge that the null space cannot avoid. A barrier n_i.J_i q_dot <= K_guard h_i for each
+            # guarded point: h = r - r_guard for the active point (its distance may fall no faster
+            # than K_guard (r - r_guard), and below r_guard it is pushed back out), h = r for the
+            # other sensed points ("all": none may enter the inflated obstacle, where the sensed
+            # direction is lost). The rates closest to the resolved ones that satisfy every barrier
+            # inside the box take priority over the tip (it gives way along those directions only).
+            G, b = [], []
+            for i, r_i, J_i in guard_rows:
+                n_o = (sensed[1 + i] - body[i]) / max(r_i, 1e-9)
+                G.append(J_i.T @ n_o)
+                b.append(prm.K_guard * (r_i - prm.r_guard if i == k else r_i))
+            G, b = np.array(G), np.array(b)
+            excess = G @ qdot - b
+            if float(excess.max()) > 0.0:
+                qdot = guard_project(qdot, G, b, lo, hi)
+                guard = float(excess.max())
         rinfo["guard"] = guard
+        rinfo["guarded"] = [(i, r_i) for i, r_i, _ in guard_rows]
         if not np.isfinite(qdot).all():
             qdot = np.zeros(self.n)
             rinfo["non_finite"] = True

@@ -541,3 +541,60 @@ def _scale_limit(qt, low, lo, hi):
     ratio = [(h - q) / d if d > 0 else ((lo_i - q) / d if d < 0 else math.inf)
              for q, d, lo_i, h in zip(qt.tolist(), low.tolist(), lo.tolist(), hi.tolist())]
     return float(min(1.0, max(min(ratio, default=math.inf), 0.0))), ratio
+
+
+def halfspace_box(q0: np.ndarray, g: np.ndarray, b: float, lo: np.ndarray, hi: np.ndarray,
+                  max_iter: int | None = None) -> tuple[np.ndarray, float]:
+    """The point of the box [lo, hi] with g.q <= b closest to q0 (q0 inside the box).
+
+    min |q - q0|^2 subject to g.q <= b, lo <= q <= hi: by the optimality conditions
+    q(nu) = clip(q0 - nu g, lo, hi) for the multiplier nu >= 0 with g.q(nu) = b. h(nu) = g.q(nu) - b is
+    convex, piecewise linear and non-increasing, so Newton's steps from nu = 0 never overshoot the
+    root and end on it after at most one step per chamber that reaches a bound (the first step is
+    the unconstrained correction q0 - (h(0)/|g|^2) g). When even the whole box leaves g.q > b
+    (infeasible), the result is the box corner that minimises g.q. Returns (q, nu).
+    """
+    q0l, gl, lol, hil = q0.tolist(), g.tolist(), lo.tolist(), hi.tolist()
+    nu = 0.0
+    q = q0l
+    for _ in range(max_iter or len(q0l) + 1):
+        q = [min(max(x - nu * gi, a), c) for x, gi, a, c in zip(q0l, gl, lol, hil)]
+        h = sum(gi * x for gi, x in zip(gl, q)) - b
+        if h <= 1e-15 * (1.0 + abs(b)):
+            break
+        # slope of h: -|g|^2 over the chambers still free to move against g
+        slope = sum(gi * gi for gi, x, a, c in zip(gl, q, lol, hil)
+                    if (gi > 0.0 and x > a) or (gi < 0.0 and x < c))
+        if slope <= 0.0:
+            break                           # every chamber that could reduce g.q is on its bound
+        nu += h / slope
+    return np.array(q), nu
+
+
+def guard_project(q0: np.ndarray, G: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  max_sweeps: int = 100, tol: float = 1e-12) -> np.ndarray:
+    """The point of the box [lo, hi] with G q <= b (row-wise) closest to q0 (q0 inside the box).
+
+    One row: :func:`halfspace_box`, exact. Several: Dykstra's alternating projections onto the sets
+    {g_i.q <= b_i} within the box (each by :func:`halfspace_box`), which converge to the projection
+    onto their intersection; stopped when no row is violated by more than ``tol`` (1 + |b_i|) and a
+    sweep moves q by less than that, or after ``max_sweeps``. When the rows cannot all hold inside
+    the box the result stays in the box (the last row projected holds). G (k, n), b (k,).
+    """
+    k = G.shape[0]
+    if k == 1:
+        return halfspace_box(q0, G[0], float(b[0]), lo, hi)[0]
+    x = q0.copy()
+    incr = np.zeros((k, q0.size))
+    for _ in range(max_sweeps):
+        moved = 0.0
+        for i in range(k):
+            y = x + incr[i]
+            z = halfspace_box(y, G[i], float(b[i]), lo, hi)[0]
+            incr[i] = y - z
+            moved = max(moved, float(np.max(np.abs(z - x))))
+            x = z
+        viol = G @ x - b
+        if moved <= tol and float(np.max(viol - tol * (1.0 + np.abs(b)))) <= 0.0:
+            break
+    return x
