@@ -19,6 +19,8 @@ import math
 import mujoco
 import numpy as np
 
+INSIDE_DISTANCE = 1e-6   # m, where an obstacle is reported to a query point inside its inflated surface
+
 
 class BoxBounds:
     """Distances from points to the bounding boxes ``geom_aabb`` of some geoms, each in its geom's frame.
@@ -106,11 +108,17 @@ class ClosestPointSensor:
             dist[k] = best + offset
             if margin:
                 # The closest point of the inflated obstacle: margin closer, along the surface normal.
+                # Inside the inflated obstacle (true distance below margin) that point would lie past
+                # the query point and flip the direction: the obstacle is then reported a hair
+                # (INSIDE_DISTANCE) from the query point, in the true direction.
                 px, py, pz = points[k].tolist()
-                vx, vy, vz = px - point[0], py - point[1], pz - point[2]
-                n = math.sqrt(vx * vx + vy * vy + vz * vz)
+                ox, oy, oz = point[0] - px, point[1] - py, point[2] - pz     # toward the true surface
+                n = math.sqrt(ox * ox + oy * oy + oz * oz)
                 if n > 1e-12:
-                    point = [point[0] + margin * vx / n, point[1] + margin * vy / n, point[2] + margin * vz / n]
+                    true = best + self.probe_radius                          # signed, < 0 inside
+                    sign = 1.0 if true >= 0.0 else -1.0                      # inside: the interior is away from it
+                    gap = max(true - margin, INSIDE_DISTANCE) * sign / n
+                    point = [px + gap * ox, py + gap * oy, pz + gap * oz]
             closest[k] = point
         xpos[:] = saved
         valid = np.isfinite(dist)

@@ -129,3 +129,22 @@ def test_vectorised_backbone_points_are_the_hermite_curve(bent_physics):
         np.testing.assert_allclose(got[row], ref, atol=1e-12)
     with pytest.raises(ValueError, match="section in 1..3"):
         ph.body_points([(0, 0.5)])
+
+
+def test_inside_the_margin_the_obstacle_direction_does_not_flip():
+    """A backbone point closer to a plate than the margin sees the plate (a hair away) on the plate's
+    side, and one inside the plate sees it toward its interior: repulsion always pushes out."""
+    scene = Scene(obstacles=(Obstacle("box", (0.1, 0.0, 0.3), (0.05, 0.05, 0.002)),))
+    ph = SoftArmPhysics.build(load_arm("sim3"), scene, plant="kinematic")
+    mujoco.mj_kinematics(ph.model.ptr, ph.data.ptr)
+    sensor = ClosestPointSensor(ph.model.ptr, ph.obstacle_geom_ids(), cutoff=0.06, margin=0.01)
+    pts = np.array([[0.1, 0.0, 0.302 + 0.02],     # outside the inflated plate: as before
+                    [0.1, 0.0, 0.302 + 0.004],    # inside the margin, above the plate
+                    [0.1, 0.0, 0.3015]])          # inside the plate, near its top face
+    closest, valid, dist = sensor.sense(ph.data.ptr, pts)
+    assert valid.tolist() == [1.0, 1.0, 1.0]
+    np.testing.assert_allclose(closest[0], [0.1, 0.0, 0.302 + 0.01], atol=1e-6)
+    r_o = closest - pts
+    assert r_o[1, 2] < 0 and np.linalg.norm(r_o[1]) <= 1e-5      # toward the plate, at ~0 distance
+    assert r_o[2, 2] < 0 and np.linalg.norm(r_o[2]) <= 1e-5      # toward the interior (below the top face)
+    np.testing.assert_allclose(dist[1:], [0.004 - 0.01, -0.0005 - 0.01], atol=1e-6)
