@@ -354,6 +354,51 @@ def _mat3(a: tuple, b: tuple) -> tuple:
             a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
 
 
+def _section_chain(arm, q, base_xy):
+    """The spec §5.2 chain in plain floats: (q as a list, frames, sections).
+
+    frames[i] = (R 9-tuple, ox, oy, oz), the world frame at the base of section i+1 (frames[N]: the tip);
+    sections[i] = (A, W), world ∂p_i/∂l_i and angular rates of section i+1 (row-major 9-tuples).
+    """
+    L0, r = arm.kinematic_constants
+    ql = _split(arm, q).ravel().tolist()
+    R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    ox, oy, oz = (float(base_xy[0]), float(base_xy[1]), 0.0) if base_xy is not None else (0.0, 0.0, 0.0)
+    frames = [(R, ox, oy, oz)]
+    sections = []
+    for i in range(len(L0)):
+        t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], 1.0, L0[i], r[i])
+        sections.append((_mat3(R, t[12:21]), _mat3(R, t[21:30])))
+        p0, p1, p2 = t[9], t[10], t[11]
+        ox += R[0] * p0 + R[1] * p1 + R[2] * p2
+        oy += R[3] * p0 + R[4] * p1 + R[5] * p2
+        oz += R[6] * p0 + R[7] * p1 + R[8] * p2
+        R = _mat3(R, t[0:9])
+        frames.append((R, ox, oy, oz))
+    return ql, frames, sections
+
+
+def _jacobian_rows(frames, sections, i: int, p: tuple, own: tuple, planar: bool) -> tuple:
+    """Rows of the position Jacobian of a point p of section i+1 (0-based i): A_j + ω_j × (p − o_j)
+    for the sections j before it, ``own`` (its own section's ∂p/∂l) and zeros beyond."""
+    px, py, pz = p
+    rows = ([1.0, 0.0], [0.0, 1.0], [0.0, 0.0]) if planar else ([], [], [])
+    for j in range(i):
+        A, W = sections[j]
+        _, cx, cy, cz = frames[j + 1]
+        dx, dy, dz = px - cx, py - cy, pz - cz
+        for c in range(3):
+            w0, w1, w2 = W[c], W[3 + c], W[6 + c]
+            rows[0].append(A[c] + w1 * dz - w2 * dy)
+            rows[1].append(A[3 + c] + w2 * dx - w0 * dz)
+            rows[2].append(A[6 + c] + w0 * dy - w1 * dx)
+    zeros = [0.0] * (3 * (len(sections) - 1 - i))
+    for k in range(3):
+        rows[k].extend(own[3 * k:3 * k + 3])
+        rows[k].extend(zeros)
+    return rows
+
+
 def tip_pose_jacobian(arm, q, base_xy=None) -> tuple[np.ndarray, np.ndarray]:
     """Tip pose (Eq. 21 with every xi = 1) and its analytic position Jacobian, in one float pass.
 
@@ -363,28 +408,10 @@ def tip_pose_jacobian(arm, q, base_xy=None) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         (T (4, 4), J_pos (3, 3N)), or J_pos (3, 3N+2) with the two base columns first.
     """
-    L0, r = arm.kinematic_constants
-    ql = _split(arm, q).ravel().tolist()
-    R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-    ox, oy, oz = (float(base_xy[0]), float(base_xy[1]), 0.0) if base_xy is not None else (0.0, 0.0, 0.0)
-    sections = []
-    for i in range(len(L0)):
-        t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], 1.0, L0[i], r[i])
-        A, W = _mat3(R, t[12:21]), _mat3(R, t[21:30])   # world ∂p_i/∂l_i and angular rates
-        p0, p1, p2 = t[9], t[10], t[11]
-        ox += R[0] * p0 + R[1] * p1 + R[2] * p2
-        oy += R[3] * p0 + R[4] * p1 + R[5] * p2
-        oz += R[6] * p0 + R[7] * p1 + R[8] * p2
-        sections.append((A, W, ox, oy, oz))
-        R = _mat3(R, t[0:9])
-    rows = ([1.0, 0.0], [0.0, 1.0], [0.0, 0.0]) if base_xy is not None else ([], [], [])
-    for A, W, cx, cy, cz in sections:
-        dx, dy, dz = ox - cx, oy - cy, oz - cz
-        for j in range(3):
-            w0, w1, w2 = W[j], W[3 + j], W[6 + j]
-            rows[0].append(A[j] + w1 * dz - w2 * dy)
-            rows[1].append(A[3 + j] + w2 * dx - w0 * dz)
-            rows[2].append(A[6 + j] + w0 * dy - w1 * dx)
+    _, frames, sections = _section_chain(arm, q, base_xy)
+    N = len(sections)
+    R, ox, oy, oz = frames[N]
+    rows = _jacobian_rows(frames, sections, N - 1, (ox, oy, oz), sections[N - 1][0], base_xy is not None)
     T = np.array([[R[0], R[1], R[2], ox], [R[3], R[4], R[5], oy], [R[6], R[7], R[8], oz], [0.0, 0.0, 0.0, 1.0]])
     return T, np.array(rows)
 
@@ -395,7 +422,7 @@ def position_jacobians(arm, q, points, base_xy=None) -> tuple[np.ndarray, np.nda
     The spec §5.2 chain of :func:`points_and_jacobians` (same values to rounding) without the
     orientations: the sections' frames are chained once, then a point (i, xi) takes
     A_jk + ω_jk × (p − o_j) from the sections j before its own, R_i ∂p(xi)/∂l_ik from its own and
-    zero beyond. The controller's call (tip plus at most one active point) at a fraction of the cost.
+    zero beyond. The controller's call (tip plus the active and guarded points) at a fraction of the cost.
 
     Args:
         points: sequence of (section, xi), 1-based sections.
@@ -403,54 +430,25 @@ def position_jacobians(arm, q, points, base_xy=None) -> tuple[np.ndarray, np.nda
         (pos (K, 3), J_pos (K, 3, n)), n = 3N, or 3N+2 with the two base columns first.
     """
     L0, r = arm.kinematic_constants
-    N = len(L0)
-    ql = _split(arm, q).ravel().tolist()
-    R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-    ox, oy, oz = (float(base_xy[0]), float(base_xy[1]), 0.0) if base_xy is not None else (0.0, 0.0, 0.0)
-    frames = [(R, ox, oy, oz)]              # base frame of section i+1 in the world
-    sections = []                           # (world ∂p_i/∂l_i, world angular rates)
-    for i in range(N):
-        t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], 1.0, L0[i], r[i])
-        sections.append((_mat3(R, t[12:21]), _mat3(R, t[21:30])))
-        p0, p1, p2 = t[9], t[10], t[11]
-        ox += R[0] * p0 + R[1] * p1 + R[2] * p2
-        oy += R[3] * p0 + R[4] * p1 + R[5] * p2
-        oz += R[6] * p0 + R[7] * p1 + R[8] * p2
-        R = _mat3(R, t[0:9])
-        frames.append((R, ox, oy, oz))
+    ql, frames, sections = _section_chain(arm, q, base_xy)
+    N = len(sections)
     pos, jac = [], []
     for section, xi in points:
         i, xi = int(section) - 1, float(xi)
         if not (0 <= i < N and 0.0 <= xi <= 1.0):
             raise ValueError(f"points must be (section in 1..{N}, xi in [0, 1]), got ({section}, {xi})")
         if xi == 1.0:
-            _, px, py, pz = frames[i + 1]
+            p = frames[i + 1][1:]
             own = sections[i][0]
         else:
             Rb, bx, by, bz = frames[i]
             t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], xi, L0[i], r[i])
-            px = bx + Rb[0] * t[9] + Rb[1] * t[10] + Rb[2] * t[11]
-            py = by + Rb[3] * t[9] + Rb[4] * t[10] + Rb[5] * t[11]
-            pz = bz + Rb[6] * t[9] + Rb[7] * t[10] + Rb[8] * t[11]
+            p = (bx + Rb[0] * t[9] + Rb[1] * t[10] + Rb[2] * t[11],
+                 by + Rb[3] * t[9] + Rb[4] * t[10] + Rb[5] * t[11],
+                 bz + Rb[6] * t[9] + Rb[7] * t[10] + Rb[8] * t[11])
             own = _mat3(Rb, t[12:21])
-        rows = ([1.0, 0.0], [0.0, 1.0], [0.0, 0.0]) if base_xy is not None else ([], [], [])
-        for j in range(i):
-            A, W = sections[j]
-            _, cx, cy, cz = frames[j + 1]
-            dx, dy, dz = px - cx, py - cy, pz - cz
-            for c in range(3):
-                w0, w1, w2 = W[c], W[3 + c], W[6 + c]
-                rows[0].append(A[c] + w1 * dz - w2 * dy)
-                rows[1].append(A[3 + c] + w2 * dx - w0 * dz)
-                rows[2].append(A[6 + c] + w0 * dy - w1 * dx)
-        rows[0].extend(own[0:3])
-        rows[1].extend(own[3:6])
-        rows[2].extend(own[6:9])
-        zeros = [0.0] * (3 * (N - 1 - i))
-        for row in rows:
-            row.extend(zeros)
-        pos.append((px, py, pz))
-        jac.append(rows)
+        pos.append(p)
+        jac.append(_jacobian_rows(frames, sections, i, p, own, base_xy is not None))
     return np.array(pos).reshape(-1, 3), np.array(jac).reshape(len(pos), 3, -1)
 
 

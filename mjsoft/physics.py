@@ -67,6 +67,11 @@ def _sinc_f(x: float) -> float:
     return math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
 
 
+def _bend_f(l1: float, l2: float, l3: float, r: float) -> float:
+    """Bending angle phi = |(u, v)| of a section from its three chamber lengths (floats)."""
+    return math.hypot((l2 + l3 - 2.0 * l1) / (3.0 * r), (l3 - l2) / (_SQRT3 * r))
+
+
 def tendon_targets(arm, q, n_links: int) -> np.ndarray:
     """Polyline length of each chamber tendon when segment i is the modal arc of q, m, (3N,)."""
     ql = np.asarray(q, dtype=float).tolist()
@@ -74,10 +79,8 @@ def tendon_targets(arm, q, n_links: int) -> np.ndarray:
     out = []
     for i in range(arm.n_segments):
         l1, l2, l3 = ql[3 * i:3 * i + 3]
-        r, L0 = rs[i], L0s[i]
-        u = (l2 + l3 - 2.0 * l1) / (3.0 * r)
-        v = (l3 - l2) / (_SQRT3 * r)
-        c = _sinc_f(math.hypot(u, v) / (2 * n_links))
+        L0 = L0s[i]
+        c = _sinc_f(_bend_f(l1, l2, l3, rs[i]) / (2 * n_links))
         out += [(L0 + l1) * c, (L0 + l2) * c, (L0 + l3) * c]
     return np.array(out)
 
@@ -89,10 +92,8 @@ def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
     out = []
     for i in range(arm.n_segments):
         t1, t2, t3 = ten[3 * i:3 * i + 3]
-        r, L0 = rs[i], L0s[i]
-        u = (t2 + t3 - 2.0 * t1) / (3.0 * r)
-        v = (t3 - t2) / (_SQRT3 * r)
-        phi_p = math.hypot(u, v)     # = phi·sinc(phi/2N); a few fixed-point steps solve for phi
+        L0 = L0s[i]
+        phi_p = _bend_f(t1, t2, t3, rs[i])     # = phi·sinc(phi/2N); a few fixed-point steps solve for phi
         phi = phi_p
         for _ in range(6):
             phi = phi_p / _sinc_f(phi / (2 * n_links))
