@@ -219,7 +219,6 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._correct = self.plant == "pressure"
         self._step_count = 0
         self._q_base = np.array([jq("base_x"), jq("base_y")]) if arm.planar else None
-        self._ten_ch = np.array([m.tendon(f"seg{i}_ch{j}").id for i in seg for j in (1, 2, 3)])
         act = lambda name: m.actuator(name).id  # noqa: E731
         self._act_ch = np.array([act(f"seg{i}_ch{j}") for i in seg for j in (1, 2, 3)])
         self._act_base = np.array([act("base_x"), act("base_y")]) if arm.planar else None

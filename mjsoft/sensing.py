@@ -45,11 +45,6 @@ class BoxBounds:
         return np.sqrt((local * local).sum(axis=2)).T
 
 
-def aabb_distance(model: mujoco.MjModel, data: mujoco.MjData, geoms, points: np.ndarray) -> np.ndarray:
-    """Distance from each point (K, 3) to each geom's bounding box, m, (K, G) (see :class:`BoxBounds`)."""
-    return BoxBounds(model, geoms)(data, np.asarray(points, dtype=float))
-
-
 class ClosestPointSensor:
     """Closest obstacle points to a list of query points, reported only inside ``cutoff``.
 

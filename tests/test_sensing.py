@@ -8,7 +8,7 @@ import pytest
 from mjsoft.arm import load_arm
 from mjsoft.physics import SoftArmPhysics
 from mjsoft.scene import Obstacle, Scene
-from mjsoft.sensing import ClosestPointSensor, aabb_distance
+from mjsoft.sensing import BoxBounds, ClosestPointSensor
 
 SHAPES = (Obstacle("box", (0.10, 0.02, 0.30), (0.05, 0.04, 0.003), (0.3, -0.5, 0.2)),
           Obstacle("sphere", (-0.06, 0.05, 0.25), (0.03,)),
@@ -44,13 +44,13 @@ def _brute_sense(m, d, sensor, points):
     return best
 
 
-def test_aabb_distance_is_a_lower_bound_and_exact_for_a_box(bent_physics):
+def test_box_bounds_are_a_lower_bound_and_exact_for_a_box(bent_physics):
     ph = bent_physics
     m, d = ph.model.ptr, ph.data.ptr
     mujoco.mj_kinematics(m, d)
     probe = m.geom("probe").id
     pts = np.random.default_rng(0).uniform([-0.2, -0.2, 0.1], [0.2, 0.2, 0.55], size=(300, 3))
-    lower = aabb_distance(m, d, ph.obstacle_geom_ids(), pts)
+    lower = BoxBounds(m, ph.obstacle_geom_ids())(d, pts)
     fromto = np.zeros(6)
     r_probe = m.geom_size[probe, 0]
     xpos = d.geom_xpos[probe]
