@@ -195,14 +195,16 @@ def _guard_case(rng, pol, rows, radii):
     return observation(SIM3, q, goal=(0.15, -0.1, 0.3), sensed=sensed), q, pts
 
 
+@pytest.mark.parametrize("guard_mode", ["task", "project"])
 @pytest.mark.parametrize("guard_points,rows", [("closest", (4,)), ("all", (4, 3))])
-def test_body_guard_is_a_barrier_inside_the_box(guard_points, rows):
+def test_body_guard_is_a_barrier_inside_the_box(guard_points, rows, guard_mode):
     # The active point satisfies dr/dt >= -K_guard (r - r_guard) whenever the rate box allows it,
     # also below r_guard, where that means moving away (the guard pushes it back out); with
     # guard_points = "all" every other sensed point inside r_guard_on keeps dr/dt >= -K_guard r.
     from scipy.optimize import linprog
 
-    prm = {"K_guard": 2.0, "r_guard": 0.012, "r_guard_on": 0.03, "guard_points": guard_points}
+    prm = {"K_guard": 2.0, "r_guard": 0.012, "r_guard_on": 0.03, "guard_points": guard_points,
+           "guard_mode": guard_mode}
     rng = np.random.default_rng(3)
     checked = 0
     for trial in range(40):
@@ -227,3 +229,46 @@ def test_body_guard_is_a_barrier_inside_the_box(guard_points, rows):
         if r < prm["r_guard"]:
             assert G[0] @ qdot < 0.0                        # the active point moves away
     assert checked >= 30
+
+
+def _best_tip_error(Jt, v, G, bound, lo, hi):
+    """min |Jt q_dot - v| subject to G q_dot <= bound and lo <= q_dot <= hi (SLSQP reference)."""
+    from scipy.optimize import minimize
+
+    best = minimize(lambda x: np.sum((Jt @ x - v) ** 2), np.clip(np.zeros(Jt.shape[1]), lo, hi),
+                    jac=lambda x: 2 * Jt.T @ (Jt @ x - v), bounds=list(zip(lo, hi)), method="SLSQP",
+                    constraints=[{"type": "ineq", "fun": lambda x: bound - G @ x, "jac": lambda x: -G}],
+                    options={"ftol": 1e-14, "maxiter": 500})
+    return float(np.sqrt(best.fun))
+
+
+def test_guard_task_mode_keeps_the_tip_task_where_the_barriers_allow_it():
+    # guard_mode = "task" holds the violated barriers above the tip task in one box problem, so the tip
+    # keeps its commanded velocity whenever some rates in the box satisfy both (the reference: the
+    # smallest tip error under the barriers and the box, by SLSQP); "project" only moves the resolved
+    # rates to the nearest ones that satisfy the barriers, which can throw the tip task away.
+    rows, worse = (4, 3), 0
+    for trial in range(20):
+        r = (0.006, 0.02)[trial % 2]
+        radii = (r, r + 0.004)
+        out = {}
+        for mode in ("project", "task"):
+            rng = np.random.default_rng(100 + trial)
+            prm = {"K_guard": 2.0, "r_guard": 0.012, "r_guard_on": 0.03, "guard_points": "all", "guard_mode": mode}
+            pol = MFIPolicy(SIM3, params=prm)
+            obs, q, pts = _guard_case(rng, pol, rows, radii)
+            v0 = rng.normal(size=3)
+            obs["tip_velocity"] = 0.02 * v0 / np.linalg.norm(v0)
+            qdot = (pol(obs) - q) / pol.dt
+            J = kinematics.points_and_jacobians(SIM3, q, [(SIM3.n_segments, 1.0)] + [p for p, _ in pts])[1]
+            G = np.array([Ji.T @ n for Ji, (_, n) in zip(J[1:], pts)])
+            bound = prm["K_guard"] * (np.array(radii) - np.r_[prm["r_guard"], 0.0])
+            v = pol.last_info["v_tip"]
+            assert np.all(G @ qdot <= bound + 1e-9)
+            out[mode] = np.linalg.norm(J[0] @ qdot - v)
+        lo = np.maximum((SIM3.q_min - q) / pol.dt, -pol.params.qdot_max)
+        hi = np.minimum((SIM3.q_max - q) / pol.dt, pol.params.qdot_max)
+        best = _best_tip_error(J[0], v, G, bound, lo, hi)
+        assert out["task"] <= best + 1e-5, (trial, out, best)
+        worse += out["project"] > out["task"] + 1e-3
+    assert worse >= 5                        # the projection gave the tip task away in these cases

@@ -44,6 +44,9 @@ class CommonParams:
     r_guard: float = 0.012        # m, about the body radius (11.5 mm for sim3)
     r_guard_on: float = 0.03      # m
     guard_points: str = "all"     # "all" sensed body points inside r_guard_on, or the "closest" only
+    guard_mode: str = "task"      # "task": the violated barriers ride above the tip task; "project": only
+                                  # the smallest change of the resolved rates (docs/navigation.md)
+    guard_weight: float = 10.0    # weight of the barrier rows against the tip rows ("task")
     mode: str = "auto"            # "full" (24), "tip_only" (q_dot = q_dot_t), "auto": tip_only if N < 3
     limits: str = "active_set"    # "active_set" (limit-aware, default) or "clip" (clip-only baseline)
 
@@ -111,6 +114,7 @@ class CommonParams:
 
 
 _CHOICES = {"mode": MODES, "limits": LIMIT_MODES, "guard_points": ("all", "closest"),
+            "guard_mode": ("task", "project"),
             "tip_current_xy": ("up", "always", "never")}
 # Gains that may be switched off.
 _MAY_BE_ZERO = {"K_guard", "r_guard", "damping", "K_pz_norm", "K_pz0_norm", "K_Dz", "z_max", "K_omega",

@@ -101,6 +101,25 @@ class ReactivePolicy:
         v = obs.get("tip_velocity")
         self._v_t = np.zeros(3) if v is None else np.asarray(v, float).reshape(3).copy()
 
+    def _guard_task(self, qdot, excess, G, b, J_t, lo, hi, J_b, pdot_b, lam_b, z):
+        """Re-solve with the violated barrier rows held as equalities G_a q_dot = b_a, weighted
+        ``guard_weight`` above the tip rows in the same box problem (the tip then gives way in task
+        space, along the directions the barriers leave it), the body and z terms in the null space of
+        both. Rows the new rates violate join the set (at most one pass per row)."""
+        prm = self.params
+        w = prm.guard_weight
+        act = excess > 0.0
+        for _ in range(G.shape[0]):
+            A = np.vstack([J_t, w * G[act]])
+            tgt = np.concatenate([self._v_t, w * b[act]])
+            qdot, _ = resolve(A, tgt, lo, hi, J_b=J_b, pdot_b=pdot_b, lam_b=lam_b, z=z,
+                              damping=prm.damping, limits=prm.limits, tip_only=self.tip_only)
+            new = (G @ qdot - b > 1e-12 * (1.0 + np.abs(b))) & ~act
+            if not new.any():
+                break
+            act |= new
+        return qdot
+
     # --- one control step ------------------------------------------------------------------------
     def __call__(self, observation) -> np.ndarray:
         obs = getattr(observation, "observation", observation)
@@ -231,8 +250,12 @@ class ReactivePolicy:
             G, b = np.array(G), np.array(b)
             excess = G @ qdot - b
             if float(excess.max()) > 0.0:
-                qdot = guard_project(qdot, G, b, lo, hi)
                 guard = float(excess.max())
+                if prm.guard_mode == "task":
+                    qdot = self._guard_task(qdot, excess, G, b, J_t, lo, hi, J_b, pdot_b, lam_b, z)
+                    excess = G @ qdot - b
+                if float(excess.max()) > 0.0:
+                    qdot = guard_project(qdot, G, b, lo, hi)
         rinfo["guard"] = guard
         rinfo["guarded"] = [(i, r_i) for i, r_i, _ in guard_rows]
         if not np.isfinite(qdot).all():
