@@ -272,3 +272,36 @@ def test_guard_task_mode_keeps_the_tip_task_where_the_barriers_allow_it():
         assert out["task"] <= best + 1e-5, (trial, out, best)
         worse += out["project"] > out["task"] + 1e-3
     assert worse >= 5                        # the projection gave the tip task away in these cases
+
+
+def test_stall_rule_realigns_an_undeliverable_tip_velocity():
+    # Straight arm on l_min, commanded tip velocity almost straight down: the box can deliver only its
+    # small sideways part. With tip_sync the integrated velocity takes the delivered direction at its
+    # own speed; with tip_sync = 0 (the paper's pure integration) it keeps pointing down.
+    obs = observation(SIM3, goal=(0.05, 0.0, 0.2))
+    obs["tip_velocity"] = np.array([0.002, 0.0, -0.02])
+    out = {}
+    for sync in (0.0, 0.8):
+        pol = MFIPolicy(SIM3, params={"tip_sync": sync})
+        q = pol(obs)
+        qdot = (q - SIM3.q_min) / pol.dt
+        u = kinematics.points_and_jacobians(SIM3, SIM3.q_min, [(SIM3.n_segments, 1.0)])[1][0] @ qdot
+        out[sync] = (pol.last_info["v_tip"], u)
+    v_off, u = out[0.0]
+    assert np.linalg.norm(u - v_off) > 0.8 * np.linalg.norm(v_off)        # most of the command is lost
+    assert v_off[2] < -0.9 * np.linalg.norm(v_off)                         # ... and the state still points down
+    v_on, u = out[0.8]
+    np.testing.assert_allclose(np.linalg.norm(v_on), np.linalg.norm(v_off), rtol=1e-12)   # same speed
+    np.testing.assert_allclose(v_on / np.linalg.norm(v_on), u / np.linalg.norm(u), atol=1e-12)  # delivered direction
+
+
+def test_stall_rule_frees_a_straight_arm_held_by_the_fields():
+    # A block in front of the straight arm at the tip's height, the goal below the start: the fields
+    # settle on a downward tip velocity that a straight arm on l_min cannot deliver (mfi_notes item 9).
+    # The paper's pure integration never leaves the start; the stall rule goes round and reaches the goal.
+    goal = np.array([0.1642, 0.0507, 0.3793])
+    block = [ks.Box((0.06, 0.0234, 0.4344), (0.055, 0.055, 0.055))]
+    stuck = ks.run(MFIPolicy(SIM3, params={"tip_sync": 0.0}), goal, block, steps=3000)
+    freed = ks.run(MFIPolicy(SIM3), goal, block, steps=3000)
+    assert stuck["first_reached"] is None and stuck["final_error"] > 0.05
+    assert freed["first_reached"] is not None and freed["min_clearance"] > 0.0

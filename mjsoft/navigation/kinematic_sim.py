@@ -179,6 +179,7 @@ if __name__ == "__main__":      # python -m mjsoft.navigation.kinematic_sim [N]:
     if len(sys.argv) > 1:
         rng = np.random.default_rng(1)
         variants = {"MFI": (MFIPolicy, {}), "MFI clip-only": (MFIPolicy, {"limits": "clip"}),
+                    "MFI guard projected": (MFIPolicy, {"guard_mode": "project"}),
                     "MFI no guard": (MFIPolicy, {"K_guard": 0.0}), "APF": (APFPolicy, {})}
         scenes = [perturbed_scene_a(rng) for _ in range(int(sys.argv[1]))]
         for name, (cls, over) in variants.items():
