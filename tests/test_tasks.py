@@ -1,5 +1,6 @@
 """Task files: the shipped ones load; every kind of mistake is one MjsoftError naming file and key."""
 
+import pathlib
 import subprocess
 import sys
 
@@ -44,6 +45,15 @@ def test_shipped_tasks_load_and_round_trip(name, tmp_path):
     assert task.duration > 0 and len(task.start_q) == task.arm.n_chambers
     again = load_task(write(tmp_path, task.to_toml()))
     assert again == task
+
+
+@pytest.mark.parametrize("path", sorted((pathlib.Path(__file__).parents[1] / "docs" / "scenes").glob("*.toml")),
+                         ids=lambda p: p.stem)
+def test_documented_user_scenes_load_and_round_trip(path, tmp_path):
+    # docs/scenes: user-style task files (not suite tasks) that docs/navigation.md reports results on.
+    task = load_task(path)
+    assert task.name == path.stem and task.obstacles
+    assert load_task(write(tmp_path, task.to_toml())) == task
 
 
 def test_defaults_and_sampling(tmp_path):
