@@ -46,11 +46,11 @@ class CommonParams:
     guard_points: str = "all"     # "all" sensed body points inside r_guard_on, or the "closest" only
     guard_mode: str = "task"      # "task": the violated barriers ride above the tip task; "project": only
                                   # the smallest change of the resolved rates (docs/navigation.md)
+    guard_weight: float = 10.0    # weight of the barrier rows against the tip rows ("task")
     # Stall rule (not in the paper; docs/navigation.md): when the rates deliver a tip velocity u = J_t q_dot
     # with |u - p_dot_t| > tip_sync |p_dot_t| (the limits leave most of the command out) and no barrier
     # binds, the integrated p_dot_t takes u's direction at its own speed. 0 switches it off.
     tip_sync: float = 0.8         # - (fraction of the commanded speed)
-    guard_weight: float = 10.0    # weight of the barrier rows against the tip rows ("task")
     mode: str = "auto"            # "full" (24), "tip_only" (q_dot = q_dot_t), "auto": tip_only if N < 3
     limits: str = "active_set"    # "active_set" (limit-aware, default) or "clip" (clip-only baseline)
 
