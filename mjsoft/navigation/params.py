@@ -38,8 +38,8 @@ class CommonParams:
     z_max: float = 0.02           # m/s, saturation of each z_i (anti wind-up)
     qdot_max: float = 0.02        # m/s, rate limit of every chamber (and base coordinate), part of the box
     # Body guard (not in the paper): every sensed body point inside r_guard_on of its obstacle keeps
-    # the barrier condition dr/dt >= -K_guard (r - r_guard) (pushed back out below r_guard), by the
-    # smallest change of the rates inside the box, over the tip task (notes 14-15, docs/navigation.md).
+    # the barrier condition dr/dt >= -K_guard (r - r_guard) (pushed back out below r_guard), inside the
+    # rate box and over the tip task, as guard_mode says (notes 14-15, docs/navigation.md).
     K_guard: float = 3.0          # s^-1 (0 switches the guard off)
     r_guard: float = 0.012        # m, about the body radius (11.5 mm for sim3)
     r_guard_on: float = 0.03      # m
