@@ -266,10 +266,11 @@ class ReactivePolicy:
         # equilibrium where nothing moves; the integrated velocity then takes the direction the
         # rates do deliver, at its own speed. Not while a barrier binds (the tip gives way there).
         if prm.tip_sync > 0.0 and guard == 0.0:
-            u = J_t @ qdot
-            sv, su = float(np.linalg.norm(self._v_t)), float(np.linalg.norm(u))
-            if su > 1e-6 and float(np.linalg.norm(u - self._v_t)) > prm.tip_sync * sv:
-                self._v_t = u * (sv / su)
+            u = (J_t @ qdot).tolist()
+            v = self._v_t.tolist()
+            sv, su = math.hypot(*v), math.hypot(*u)
+            if su > 1e-6 and math.dist(u, v) > prm.tip_sync * sv:
+                self._v_t = np.array(u) * (sv / su)
         qn = [min(max(x + v * dt, a), b) for x, v, a, b in zip(ql, qdot.tolist(), self._q_lo_l, self._q_hi_l)]
         q_new = np.array(qn)                                                       # clip
         self._qdot = np.array([(y - x) / dt for y, x in zip(qn, ql)])
