@@ -72,28 +72,27 @@ def _bend_f(l1: float, l2: float, l3: float, r: float) -> float:
     return math.hypot((l2 + l3 - 2.0 * l1) / (3.0 * r), (l3 - l2) / (_SQRT3 * r))
 
 
+def _per_segment(arm, values):
+    """(L0, r, (a, b, c)) of each segment: its constants and its three entries of ``values`` (3N,)."""
+    vl = np.asarray(values, dtype=float).tolist()
+    L0s, rs = arm.kinematic_constants
+    return [(L0s[i], rs[i], vl[3 * i:3 * i + 3]) for i in range(arm.n_segments)]
+
+
 def tendon_targets(arm, q, n_links: int) -> np.ndarray:
     """Polyline length of each chamber tendon when segment i is the modal arc of q, m, (3N,)."""
-    ql = np.asarray(q, dtype=float).tolist()
-    L0s, rs = arm.kinematic_constants
     out = []
-    for i in range(arm.n_segments):
-        l1, l2, l3 = ql[3 * i:3 * i + 3]
-        L0 = L0s[i]
-        c = _sinc_f(_bend_f(l1, l2, l3, rs[i]) / (2 * n_links))
+    for L0, r, (l1, l2, l3) in _per_segment(arm, q):
+        c = _sinc_f(_bend_f(l1, l2, l3, r) / (2 * n_links))
         out += [(L0 + l1) * c, (L0 + l2) * c, (L0 + l3) * c]
     return np.array(out)
 
 
 def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
     """Inverse of :func:`tendon_targets`: chamber length changes (3N,) from measured tendon lengths."""
-    ten = np.asarray(lengths, dtype=float).tolist()
-    L0s, rs = arm.kinematic_constants
     out = []
-    for i in range(arm.n_segments):
-        t1, t2, t3 = ten[3 * i:3 * i + 3]
-        L0 = L0s[i]
-        phi_p = _bend_f(t1, t2, t3, rs[i])     # = phi·sinc(phi/2N); a few fixed-point steps solve for phi
+    for L0, r, (t1, t2, t3) in _per_segment(arm, lengths):
+        phi_p = _bend_f(t1, t2, t3, r)     # = phi·sinc(phi/2N); a few fixed-point steps solve for phi
         phi = phi_p
         for _ in range(6):
             phi = phi_p / _sinc_f(phi / (2 * n_links))
