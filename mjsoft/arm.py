@@ -19,6 +19,7 @@ from mjsoft.config import Table, read_toml
 from mjsoft.errors import MjsoftError
 
 BASES = ("fixed", "planar")
+BASE_RANGE = 1.0           # m, planar-base travel (±) on x and y
 SEGMENT_KEYS = ("length", "actuator_radius", "l_min", "l_max", "outer_diameter",
                 "inner_diameter", "chamber_diameter")
 

@@ -12,13 +12,18 @@ from mjsoft.arm import available_arms, load_arm
 
 def _show(args) -> int:
     arm = load_arm(args.arm)
-    q = np.zeros(arm.n_chambers)
-    tip = kinematics.tip_transform(arm, q)[:3, 3]
+    start = arm.q_min                                          # the tasks' default start
+    straight = np.clip(0.0, arm.q_min, arm.q_max)              # rest length where the limits allow it
     info = {
         "name": arm.name, "source": arm.source, "segments": arm.n_segments, "base": arm.base,
-        "total_length_m": arm.total_length, "l_min_m": arm.q_min.min(), "l_max_m": arm.q_max.max(),
+        "total_length_m": arm.total_length,
+        "segment_length_m": [s.length for s in arm.segments],
+        "segment_l_min_m": [s.l_min for s in arm.segments], "segment_l_max_m": [s.l_max for s in arm.segments],
+        "reach_m": float(sum(s.length + s.l_max for s in arm.segments)),
         "pressure_gain_Pa_per_m": arm.pressure_gain.tolist()[::3],
-        "pressure_max_Pa": arm.pressure_max, "straight_tip_m": tip.tolist(),
+        "pressure_max_Pa": arm.pressure_max,
+        "straight_tip_m": kinematics.tip_transform(arm, straight)[:3, 3].tolist(),
+        "start_tip_m": kinematics.tip_transform(arm, start)[:3, 3].tolist(),
     }
     print(json.dumps(info, indent=2, default=float))
     return 0

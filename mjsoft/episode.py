@@ -20,6 +20,8 @@ from mjsoft.errors import MjsoftError
 
 CONTROLLERS = ("mfi", "apf")
 STATUSES = ("reached", "timeout", "collision", "diverged")
+_STATUS_CODES = {"reached": record.REACHED, "timeout": record.TIMEOUT, "collision": record.COLLISION,
+                 "diverged": record.DIVERGED}
 
 
 def make_policy(controller: str, task: tasks.Task):
@@ -49,6 +51,8 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
     """
     from mjsoft import suite
 
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**31:
+        raise MjsoftError(f"must be an integer in 0 .. 2**31 - 1, got {seed!r}", key="seed")
     task = task.with_plant(plant)
     if env is None:
         env = suite.make_environment(task, random=seed)
@@ -136,6 +140,9 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
             status = "reached"
         else:
             status = "timeout"
+        if log_steps and len(log) > 1:
+            # The last row carries how the episode ended (a time-limit end shows as "timeout").
+            log.amend_last(status=_STATUS_CODES[status])
         metrics = {
             "task": task.name, "controller": controller, "plant": task.plant, "seed": seed, "status": status,
             "reached": reached_time is not None, "time_to_goal_s": reached_time,
@@ -177,6 +184,9 @@ def compare(task: tasks.Task, seeds: int = 20, *, plant: str | None = None, out_
             progress: bool = True, keep_records: bool = True) -> tuple[dict, pathlib.Path]:
     """MFI and APF on the same seeds. Returns (summary dict, compare folder)."""
     from tqdm import tqdm
+
+    if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:
+        raise MjsoftError(f"must be a positive integer, got {seeds!r}", key="seeds")
 
     from mjsoft import suite
 
@@ -251,8 +261,22 @@ def _media(args, rec_path_a, rec_path_b=None, stem=None):
                                       camera=args.camera, size=size, fps=args.fps)
 
 
+def _check_outputs(args) -> None:
+    """Every output argument checked before anything is simulated (a bad one costs no run)."""
+    if getattr(args, "video", None):
+        from mjsoft import render
+
+        render.check_video_request(args.video, args.size, args.fps, args.camera)
+    if args.json and pathlib.Path(args.json).is_dir():
+        raise MjsoftError(f"{args.json!r} is a folder, not a file name", key="--json")
+    out = pathlib.Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise MjsoftError(f"{args.out!r} is a file, not a folder", key="--out")
+
+
 def _run_cmd(args) -> int:
     task = tasks.load_task(args.task)
+    _check_outputs(args)
     m, path = run_episode(task, args.controller, seed=args.seed, plant=args.plant, out_dir=args.out,
                           params={"command": " ".join(sys.argv)})
     print(summary_line(m))
@@ -269,6 +293,7 @@ def _compare_cmd(args) -> int:
     from mjsoft import plots
 
     task = tasks.load_task(args.task)
+    _check_outputs(args)
     summary, folder = compare(task, args.seeds, plant=args.plant, out_dir=args.out,
                               keep_records=not args.first_only)
     print(format_table(summary))
@@ -361,6 +386,26 @@ def bench_episode(args) -> int:
     return 0
 
 
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not 0 <= v < 2**31:
+        raise argparse.ArgumentTypeError(f"must lie in 0 .. 2**31 - 1, got {text}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return v
+
+
 def _common(p, video=True):
     p.add_argument("task", help=f"shipped task ({', '.join(tasks.available_tasks())}) or a task TOML file")
     p.add_argument("--plant", choices=tasks.PLANTS, default=None, help="override the task's plant")
@@ -377,14 +422,14 @@ def add_cli(sub) -> None:
     p = sub.add_parser("run", help="one closed-loop episode of a task")
     _common(p)
     p.add_argument("--controller", choices=CONTROLLERS, default="mfi")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0, help="episode seed, 0 to 2**31 - 1 (default 0)")
     p.set_defaults(func=_run_cmd)
     p = sub.add_parser("compare", help="MFI and APF on the same seeds: table, plots, video")
     _common(p)
-    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--seeds", type=_positive_int, default=20)
     p.add_argument("--first-only", action="store_true", help="keep only the seed-0 records")
     p.set_defaults(func=_compare_cmd)
     p = sub.add_parser("demo", help="scene (a): MFI vs APF table, Fig. 4-style plot and side-by-side video")
-    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--seeds", type=_positive_int, default=5)
     p.add_argument("--out", default="renders/demo")
     p.set_defaults(func=_demo_cmd)

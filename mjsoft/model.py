@@ -58,8 +58,14 @@ from __future__ import annotations
 
 import math
 
-import mujoco
-import numpy as np
+from mjsoft.gl import choose_backend  # noqa: I001 - must precede the first mujoco import
+
+choose_backend()
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mjsoft.arm import BASE_RANGE  # noqa: E402
 
 PLANTS = ("kinematic", "length", "pressure")
 DEFAULT_LINKS = 5          # links per segment, dynamic plants. `mjsoft bench model`, sim3 length plant,
@@ -73,7 +79,6 @@ LENGTH_TIMESTEP = 0.004    # s, length plant: same tip error as 2 ms (0.485 vs 0
 DAMPING_TIME = 0.1         # s, joint damping = DAMPING_TIME × stiffness: ~critical for the slowest modes
 KP_RATIO = 1000.0          # length servo gain / chamber stiffness: 300 sags 0.17 mm, 3000 is 1.8x slower
 CHAMBER_TAU = 0.05         # s, first-order lag of every chamber actuator (filling time)
-BASE_RANGE = 1.0           # m, planar-base travel (±) on x and y
 BASE_MASS = 0.5            # kg
 BASE_KP = 4000.0           # N/m, base slide servos
 OBSTACLE_SOLREF = (-1.0e5, -300.0)   # direct stiffness/damping: light links must not sink in
@@ -330,6 +335,9 @@ def _scene_objects(spec, scene, total: float) -> None:
         pos, rgba = (0.0, 0.0, total), (1, 0, 0, 0)
     spec.worldbody.add_site(name="goal", pos=pos, size=(max(scene.goal_tolerance, 0.004), 0, 0),
                             rgba=rgba)
+
+
+CAMERAS = ("front", "side", "top", "oblique")   # the cameras every model has (``_cameras``)
 
 
 def _cameras(world, total: float) -> None:

@@ -33,14 +33,18 @@ from __future__ import annotations
 
 import math
 
-import mujoco
-import numpy as np
-from dm_control import mujoco as dm_mujoco
-from dm_control.mujoco import wrapper
+from mjsoft.gl import choose_backend  # noqa: I001 - must precede the first mujoco import
 
-from mjsoft import model as model_lib
-from mjsoft.pressure_map import get_map
-from mjsoft.sensing import BoxBounds
+choose_backend()
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import mujoco as dm_mujoco  # noqa: E402
+from dm_control.mujoco import wrapper  # noqa: E402
+
+from mjsoft import model as model_lib  # noqa: E402
+from mjsoft.pressure_map import get_map  # noqa: E402
+from mjsoft.sensing import BoxBounds  # noqa: E402
 
 _SQRT3 = math.sqrt(3.0)
 QVEL_MAX = 1.0e4     # |qvel| beyond this (m/s or rad/s) is a divergence even without a MuJoCo warning

@@ -126,6 +126,18 @@ class StepLog:
         for name, row in rows.items():
             self._rows[name].append(row)
 
+    def amend_last(self, **arrays) -> None:
+        """Replace fields of the last step, e.g. ``amend_last(status=TIMEOUT)`` once the episode's end is known."""
+        if not self._rows:
+            raise ValueError("no step to amend")
+        for name, value in arrays.items():
+            if name not in self._rows:
+                raise ValueError(f"no field '{name}' in the log")
+            row = np.array(value, dtype=_FIELD_DTYPES.get(name), copy=True)
+            if row.shape != self._shapes[name]:
+                raise ValueError(f"'{name}' has shape {row.shape}, the log's rows have {self._shapes[name]}")
+            self._rows[name][-1] = row
+
     def set_static(self, **arrays) -> None:
         """Set per-episode arrays, e.g. ``set_static(goal=scene.goal)``."""
         for name, value in arrays.items():
@@ -168,6 +180,7 @@ def _json_default(obj):
 def write_json(path: str | os.PathLike, obj) -> pathlib.Path:
     """Write ``obj`` as indented JSON, atomically (temporary name, then rename)."""
     path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(obj, indent=2, sort_keys=False, default=_json_default, allow_nan=True)
     _atomic_write_bytes(path, (text + "\n").encode())
     return path

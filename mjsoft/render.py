@@ -345,6 +345,27 @@ def _caption(log, i: int, name: str | None) -> list[str]:
 
 # ------------------------------------------------------------------------------------------- writing
 
+VIDEO_SUFFIXES = (".mp4", ".gif")
+
+
+def check_video_request(path, size: str, fps: float, camera: str, key: str = "--video") -> tuple[int, int]:
+    """Check a video request before anything runs: the file type, ``WxH``, ``fps`` and the camera name
+    (one of every model's cameras, or "free"). Returns (width, height)."""
+    from mjsoft.model import CAMERAS
+
+    path = pathlib.Path(path)
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise MjsoftError(f"must end in {' or '.join(VIDEO_SUFFIXES)}, got {str(path)!r}", key=key)
+    if path.is_dir():
+        raise MjsoftError(f"{str(path)!r} is a folder, not a file name", key=key)
+    wh = _check_size(parse_size(size), _codec(path))
+    if not (isinstance(fps, (int, float)) and fps > 0 and np.isfinite(fps)):
+        raise MjsoftError(f"must be a positive number, got {fps}", key="--fps")
+    if camera not in CAMERAS + ("free",):
+        raise MjsoftError(f"no camera {camera!r}; the models have {', '.join(CAMERAS + ('free',))}", key="--camera")
+    return wh
+
+
 def _check_size(size, codec: str) -> tuple[int, int]:
     w, h = (int(v) for v in size)
     if w < 2 or h < 2:
@@ -522,6 +543,8 @@ def _handler(args) -> int:
         raise MjsoftError(f"must be positive, got {args.fps}", key="--fps")
     outputs = []
     video = args.video or (None if (args.still or args.gif) else rec.path / f"video_{args.camera}.mp4")
+    if video:
+        check_video_request(video, args.size, args.fps, args.camera)
     model = model_for_record(rec)
     if video:
         n = len(frame_indices(rec.log["time"], args.fps))

@@ -25,10 +25,24 @@ def tasks_dir() -> pathlib.Path:
     return _data_dir("tasks")
 
 
-def resolve(name_or_path: str | pathlib.Path, folder: pathlib.Path) -> pathlib.Path | None:
-    """A shipped name (``sim3``) or a path to a TOML file; None when neither exists."""
+def is_path(name_or_path: str | pathlib.Path) -> bool:
+    """Whether a reference reads as a file path (``*.toml`` or with a folder) rather than a shipped name."""
     p = pathlib.Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+    return p.suffix == ".toml" or len(p.parts) > 1
+
+
+def resolve(name_or_path: str | pathlib.Path, folder: pathlib.Path,
+            base_dir: pathlib.Path | None = None) -> pathlib.Path | None:
+    """A shipped name (``sim3``) or a path to a TOML file; None when neither exists.
+
+    A path is taken relative to ``base_dir`` when given (the folder of the file that names it),
+    else to the working directory. A bare name is a file of that name if one exists (a folder of
+    that name does not hide the shipped definition), else the shipped ``folder/<name>.toml``.
+    """
+    p = pathlib.Path(name_or_path)
+    if base_dir is not None:
+        p = pathlib.Path(base_dir) / p
+    if is_path(name_or_path) or p.is_file():
         return p if p.is_file() else None
     candidate = folder / f"{name_or_path}.toml"
     return candidate if candidate.is_file() else None

@@ -16,8 +16,12 @@ from __future__ import annotations
 
 import math
 
-import mujoco
-import numpy as np
+from mjsoft.gl import choose_backend  # noqa: I001 - must precede the first mujoco import
+
+choose_backend()
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
 
 INSIDE_DISTANCE = 1e-6   # m, where an obstacle is reported to a query point inside its inflated surface
 

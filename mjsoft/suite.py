@@ -22,15 +22,19 @@ import functools
 import math
 import pathlib
 
-import numpy as np
-from dm_control.rl import control
-from dm_control.suite import base
-from dm_env import specs
+from mjsoft.gl import choose_backend  # noqa: I001 - must precede the first mujoco import
 
-from mjsoft import kinematics, tasks
-from mjsoft.navigation.params import MFIParams
-from mjsoft.physics import SoftArmPhysics
-from mjsoft.sensing import ClosestPointSensor
+choose_backend()
+
+import numpy as np  # noqa: E402
+from dm_control.rl import control  # noqa: E402
+from dm_control.suite import base  # noqa: E402
+from dm_env import specs  # noqa: E402
+
+from mjsoft import kinematics, tasks  # noqa: E402
+from mjsoft.navigation.params import MFIParams  # noqa: E402
+from mjsoft.physics import SoftArmPhysics  # noqa: E402
+from mjsoft.sensing import ClosestPointSensor  # noqa: E402
 
 # Obstacle inflation for sensing: the backbone points sit an arm radius inside the surface, and a
 # plate edge can pass between two active points (../shared/design/mfi_notes.md, item 15).

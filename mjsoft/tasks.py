@@ -14,13 +14,15 @@ import pathlib
 import numpy as np
 
 from mjsoft import resources
-from mjsoft.arm import BASES, Arm, load_arm
+from mjsoft.arm import BASE_RANGE, BASES, Arm, load_arm
 from mjsoft.config import Table, read_toml
 from mjsoft.errors import MjsoftError
 from mjsoft.scene import SHAPES, SIZE_LEN, Obstacle, Scene
 
 PLANTS = ("kinematic", "length", "pressure")
 CONTROLLERS = ("mfi", "apf")
+# Controller parameters that configure the environment's sensor (suite.Navigate), not only a policy.
+SENSOR_KEYS = ("active_points_per_segment", "r_l2")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,6 +130,10 @@ def _controller_overrides(t: Table) -> dict:
     t.used.update(t.data)
     if not isinstance(apf, dict):
         raise t.error("apf", "must be a table")
+    for key in SENSOR_KEYS:
+        if key in apf:
+            raise MjsoftError("the environment senses for both controllers (the same active points and "
+                              "range): set it in [controller]", file=t.file, key=f"{t.prefix}.apf.{key}")
     from mjsoft.navigation.params import APFParams, MFIParams  # numpy-only, cheap
 
     for params, values, prefix in ((MFIParams, mfi, t.prefix), (APFParams, apf, f"{t.prefix}.apf")):
@@ -138,14 +144,35 @@ def _controller_overrides(t: Table) -> dict:
     return {"mfi": mfi, "apf": apf} if (mfi or apf) else {}
 
 
+def _check_reach(arm: Arm, goal, rand_goal, tolerance: float, goal_t: Table) -> None:
+    """Reject a goal that no configuration can reach, wherever ``[randomize]`` moves it.
+
+    No backbone point lies farther from the base than the sum of the segments' longest arcs
+    (each segment straight at its l_max); a planar base adds its travel, ±BASE_RANGE on x and y.
+    """
+    reach = float(sum(s.length + s.l_max for s in arm.segments))
+    slack = tolerance + math.sqrt(sum(r * r for r in rand_goal))
+    if arm.planar:
+        # Distance from the goal to the square of base positions, in the xy plane.
+        dx, dy = (max(abs(g) - BASE_RANGE, 0.0) for g in goal[:2])
+        far = math.sqrt(dx * dx + dy * dy + goal[2] ** 2)
+        where = f"{far:.3f} m from the nearest base position (travel ±{BASE_RANGE} m)"
+    else:
+        far = math.dist(goal, (0.0, 0.0, 0.0))
+        where = f"{far:.3f} m from the base"
+    if far > reach + slack:
+        raise goal_t.error("position", f"{list(goal)} is {where}, beyond the reach of arm {arm.name} "
+                           f"({reach:.3f} m: every segment straight at l_max)")
+
+
 def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path | None = None) -> Task:
     """Validate the parsed TOML of a task file (schema: tasks/README.md)."""
     top = Table(data, source)
     name = top.string("name")
     arm_ref = top.string("arm")
-    arm_path = resources.resolve(arm_ref, resources.models_dir())
-    if arm_path is None and base_dir is not None:  # a path relative to the task file
-        arm_path = resources.resolve(base_dir / arm_ref, resources.models_dir())
+    # A path is relative to the task file (tasks/README.md); a bare name is a shipped arm.
+    arm_path = resources.resolve(arm_ref, resources.models_dir(),
+                                 base_dir if resources.is_path(arm_ref) else None)
     if arm_path is None:
         raise top.error("arm", f"no such arm '{arm_ref}' (shipped: "
                         f"{', '.join(resources.available(resources.models_dir()))}; or a path to a .toml)")
@@ -158,6 +185,9 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
     if control_dt > duration:
         raise top.error("control_dt", f"must not exceed duration ({duration})")
     settle_time = top.number("settle_time", 0.0, nonnegative=True)
+    if settle_time >= duration:
+        raise top.error("settle_time", f"must be shorter than duration ({duration}): the goal could never count "
+                        "as reached")
     start_q = top.vector("start_q", None, length=arm.n_chambers)
     if start_q is None:
         start_q = tuple(float(x) for x in arm.q_min)
@@ -170,6 +200,8 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
     start_base = top.vector("start_base", (0.0, 0.0), length=2)
     if start_base != (0.0, 0.0) and not arm.planar:
         raise top.error("start_base", "only a planar base can start away from the origin")
+    if max(abs(x) for x in start_base) > BASE_RANGE:
+        raise top.error("start_base", f"{list(start_base)} is outside the base's travel of ±{BASE_RANGE} m on x and y")
     goal_t = top.table("goal", required=True)
     goal = goal_t.vector("position", length=3)
     tolerance = goal_t.number("tolerance", 0.005, positive=True)
@@ -193,10 +225,7 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
     sense_t.done()
     controller = _controller_overrides(top.table("controller"))
     top.done()
-    reach = arm.total_length + float(np.max(arm.q_max))
-    if math.dist(goal, (start_base[0], start_base[1], 0.0)) > reach * 1.5 and not arm.planar:
-        raise goal_t.error("position", f"is {math.dist(goal, (0, 0, 0)):.3f} m from the base, beyond the "
-                           f"reach of arm {arm.name} ({reach:.3f} m)")
+    _check_reach(arm, goal, rand_goal, tolerance, goal_t)
     return Task(name=name, arm=arm, arm_ref=str(arm_ref if arm_path.parent == resources.models_dir()
                                                     else arm_path.resolve()),
                 plant=plant, duration=duration, control_dt=control_dt, start_q=tuple(start_q),

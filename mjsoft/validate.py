@@ -284,9 +284,19 @@ def _cmd_validate(args) -> int:
 
 
 def _positive_int(text: str) -> int:
-    v = int(text)
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return v
+
+
+def _links(text: str) -> int:
+    v = _positive_int(text)
+    if v < 2:
+        raise argparse.ArgumentTypeError(f"must be at least 2 (a joint sits between two discs), got {text}")
     return v
 
 
@@ -298,7 +308,7 @@ def add_cli(subparsers) -> None:
     p.add_argument("--gravity", default="off", choices=("on", "off"))
     p.add_argument("--samples", type=_positive_int, default=50)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--links", type=_positive_int, default=None, help="links per segment")
+    p.add_argument("--links", type=_links, default=None, help="links per segment (at least 2)")
     p.add_argument("--pressure-map", default="calibrated", choices=("calibrated", "paper"))
     p.add_argument("--json", default=None, metavar="FILE")
     p.add_argument("--plot", default=None, metavar="FILE", help="PNG")

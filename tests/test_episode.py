@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from mjsoft import record, tasks
+from mjsoft import MjsoftError, record, tasks
 from mjsoft.episode import CONTROLLERS, compare, format_table, run_episode, summary_line
 
 METRIC_KEYS = {"status", "reached", "time_to_goal_s", "final_error_m", "min_clearance_m", "collisions",
@@ -38,6 +38,8 @@ def test_short_mfi_episode_per_scene(name, tmp_path):
     assert m["path_length_m"] > 0
     assert json.loads((path / "metrics.json").read_text())["status"] == m["status"]
     assert tasks.load_task(path / "task.toml").goal == tuple(log["goal"])
+    # The last row of the per-step status says how the episode ended.
+    assert record.STATUS_NAMES[int(log["status"][-1])] == m["status"]
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
@@ -63,8 +65,30 @@ def test_compare_table(tmp_path):
     assert summary_line(summary["runs"]["mfi"][0]).startswith("plane MFI")
 
 
+@pytest.mark.parametrize("argv,key", [
+    (["--seed", "-1"], "--seed"), (["--seed", "x"], "--seed"),
+    (["--video", "v.mp4", "--fps", "0"], "--fps"), (["--video", "v.mp4", "--size", "0x0"], "size"),
+    (["--video", "v.mp4", "--camera", "nope"], "--camera"), (["--video", "v.avi"], "--video"),
+])
+def test_cli_run_bad_arguments_stop_before_the_run(tmp_path, argv, key):
+    out = tmp_path / "out"
+    res = subprocess.run([sys.executable, "-m", "mjsoft.cli", "run", "plane", "--out", str(out), *argv],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    assert "Traceback" not in res.stderr and key in res.stderr and res.stderr.strip().count("\n") == 0
+    assert not out.exists()  # nothing simulated, no record
+
+
+def test_cli_compare_needs_a_seed():
+    res = subprocess.run([sys.executable, "-m", "mjsoft.cli", "compare", "plane", "--seeds", "0"],
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and "--seeds" in res.stderr and "Traceback" not in res.stderr
+    with pytest.raises(MjsoftError, match="seeds"):
+        compare(tasks.load_task("plane"), 0, out_dir=None)
+
+
 def test_cli_run_json(tmp_path):
-    out = tmp_path / "m.json"
+    out = tmp_path / "new" / "folder" / "m.json"   # made as --video's folder is
     task_file = tmp_path / "short.toml"
     task_file.write_text(_short("plane", 0.5).to_toml())
     res = subprocess.run([sys.executable, "-m", "mjsoft.cli", "run", str(task_file), "--plant", "kinematic",

@@ -1,5 +1,7 @@
 """dm_control-style invariants over every task of the suite (cf. dm_control's suite_test.py)."""
 
+import pathlib
+
 import numpy as np
 import pytest
 from dm_env import specs
@@ -151,3 +153,15 @@ def test_reward_is_dm_control_linear_tolerance():
         task._distance = float(d)
         ref = rewards.tolerance(float(d), bounds=(0.0, tol), margin=0.1, sigmoid="linear")
         assert task.get_reward(env.physics) == pytest.approx(float(ref), abs=1e-12)
+
+
+def test_readme_python_example_runs_and_reaches_the_goal():
+    """The README's "From Python" block, as printed, drives the suite's task to its goal."""
+    readme = (pathlib.Path(__file__).resolve().parent.parent / "README.md").read_text()
+    block = readme.split("From Python:", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    scope: dict = {}
+    exec(compile(block, "README.md", "exec"), scope)
+    ts, env = scope["ts"], scope["env"]
+    assert ts.last()
+    assert env.task.reached_time is not None
+    assert env.task.goal_distance(env.physics) < env.task.sampled.tolerance

@@ -74,6 +74,37 @@ def test_arm_path_relative_to_task_file(tmp_path):
     assert task.arm.name == "mine" and task.arm.n_segments == 2
 
 
+def test_goal_at_the_edge_of_reach_is_accepted(tmp_path):
+    # Straight up at l_max is reachable (0.582 m for sim3), and a planar base carries the reach +-1 m.
+    load_task(write(tmp_path, GOOD.replace("[0.2, 0.0, 0.3]", "[0.0, 0.0, 0.56]")))
+    planar = GOOD.replace('base = "fixed"', 'base = "planar"').replace("[0.2, 0.0, 0.3]", "[1.3, 0.0, 0.3]")
+    load_task(write(tmp_path, planar))
+
+
+def test_arm_path_is_relative_to_the_task_file_not_the_working_directory(tmp_path, monkeypatch):
+    from mjsoft.resources import models_dir
+
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "cwd").mkdir()
+    proto = (models_dir() / "proto2.toml").read_text()
+    (tmp_path / "sub" / "arm.toml").write_text(proto.replace('"proto2"', '"beside_the_task"'))
+    (tmp_path / "cwd" / "arm.toml").write_text(proto.replace('"proto2"', '"in_the_cwd"'))
+    (tmp_path / "sub" / "t.toml").write_text(
+        GOOD.replace('arm = "sim3"', 'arm = "arm.toml"').replace("[0.2, 0.0, 0.3]", "[0.03, 0.0, 0.08]"))
+    monkeypatch.chdir(tmp_path / "cwd")
+    assert load_task("../sub/t.toml").arm.name == "beside_the_task"
+
+
+def test_a_folder_named_like_a_shipped_task_does_not_hide_it(tmp_path, monkeypatch):
+    (tmp_path / "plane").mkdir()
+    (tmp_path / "sim3").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert load_task("plane").name == "plane"
+    from mjsoft import load_arm
+
+    assert load_arm("sim3").name == "sim3"
+
+
 BAD = [
     (GOOD.replace('name = "t"\n', ""), "name", "missing"),
     (GOOD.replace('arm = "sim3"', 'arm = "nope"'), "arm", "no such arm"),
@@ -97,6 +128,16 @@ BAD = [
     (GOOD + "\n[controller.apf]\nbogus = 1\n", "controller.apf.bogus", "unknown"),
     (GOOD.replace("[0.2, 0.0, 0.3]", "[2.0, 0.0, 0.3]"), "goal.position", "reach"),
     (GOOD.replace('base = "fixed"', 'base = "fixed"\nstart_base = [0.1, 0.0]'), "start_base", "planar"),
+    (GOOD.replace('base = "fixed"', 'base = "planar"\nstart_base = [1.5, 0.0]'), "start_base", "travel"),
+    # sim3's reach: 3 x (0.15 + 0.044) = 0.582 m, plus the tolerance and the [randomize] range (34.6 mm).
+    (GOOD.replace("[0.2, 0.0, 0.3]", "[0.0, 0.0, 0.63]"), "goal.position", "reach"),
+    (GOOD.replace('base = "fixed"', 'base = "planar"').replace("[0.2, 0.0, 0.3]", "[1.0, 0.0, 0.7]"),
+     "goal.position", "reach"),
+    (GOOD.replace("duration = 5.0", "duration = 5.0\nsettle_time = 5.0"), "settle_time", "shorter than duration"),
+    (GOOD + "\n[controller.apf]\nr_l2 = 0.1\n", "controller.apf.r_l2", "set it in [controller]"),
+    (GOOD + "\n[controller.apf]\nactive_points_per_segment = 2\n", "controller.apf.active_points_per_segment",
+     "set it in [controller]"),
+    (GOOD + "\n[controller]\ndamping = 0.0\n", "controller.damping", "positive"),
     ("name = \n", None, "not valid TOML"),
 ]
 

@@ -49,3 +49,7 @@ def test_cli_bad_arm_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "bad.toml" in err
     assert main(["validate", "--arm", str(tmp_path / "missing.toml")]) == 2
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:
+        main(["validate", "--arm", "proto2", "--links", "1"])
+    assert info.value.code == 2 and "at least 2" in capsys.readouterr().err

@@ -31,7 +31,8 @@ class CommonParams:
     v_body_max: float = 0.05      # m/s, cap on the integrated active-point speed
     preserve_speed: bool = True   # integrate the part of F orthogonal to p_dot as a rotation
     # Redundancy resolution, Eqs. (22)-(24).
-    damping: float = 0.02         # mu of the damped pseudo-inverse J^T (J J^T + mu^2 I)^-1 (-)
+    damping: float = 0.02         # mu of the damped pseudo-inverse J^T (J J^T + mu^2 I)^-1 (-), > 0: the box
+                                  # problem's free columns can number fewer than the task rows
     K_pz_norm: float = 0.25       # s^-2, K_pz / (l_mid - l_min)^2 of the z rate
     K_pz0_norm: float = 0.25      # s^-2, K_pz0 / (l_mid - l_min)^2 of the base rate z0
     K_Dz: float = 1.0             # s^-1, damping of the z rate
@@ -121,7 +122,7 @@ _CHOICES = {"mode": MODES, "limits": LIMIT_MODES, "guard_points": ("all", "close
             "guard_mode": ("task", "project"),
             "tip_current_xy": ("up", "always", "never")}
 # Gains that may be switched off.
-_MAY_BE_ZERO = {"tip_sync", "K_guard", "r_guard", "damping", "K_pz_norm", "K_pz0_norm", "K_Dz", "z_max", "K_omega",
+_MAY_BE_ZERO = {"tip_sync", "K_guard", "r_guard", "K_pz_norm", "K_pz0_norm", "K_Dz", "z_max", "K_omega",
                 "K_D", "c", "c_perp", "K_damp", "eta", "head_on_sin"}
 
 

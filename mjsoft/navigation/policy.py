@@ -92,7 +92,8 @@ class ReactivePolicy:
         if np.shape(obs["body_points"]) != (m, 3) or np.shape(obs["sensed_points"]) != (m + 1, 3):
             raise MjsoftError(f"body_points must be ({m}, 3) and sensed_points ({m + 1}, 3) for "
                               f"{self.params.active_points_per_segment} active points per segment, got "
-                              f"{np.shape(obs['body_points'])} and {np.shape(obs['sensed_points'])}",
+                              f"{np.shape(obs['body_points'])} and {np.shape(obs['sensed_points'])}: build the "
+                              "policy with the task's settings (params=task.controller_overrides(...))",
                               key="body_points")
         if self._off:
             base = np.asarray(obs.get("base_position", np.zeros(2)), float).reshape(2)
