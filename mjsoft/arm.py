@@ -15,11 +15,12 @@ import pathlib
 import numpy as np
 
 from mjsoft import resources
-from mjsoft.config import Table, read_toml
+from mjsoft.config import Table, is_finite, read_toml
 from mjsoft.errors import MjsoftError
 
 BASES = ("fixed", "planar")
 BASE_RANGE = 1.0           # m, planar-base travel (±) on x and y
+MAX_SIZE = 10.0            # m, bound on every segment dimension (a continuum arm, not a typo of units)
 SEGMENT_KEYS = ("length", "actuator_radius", "l_min", "l_max", "outer_diameter",
                 "inner_diameter", "chamber_diameter")
 
@@ -29,8 +30,8 @@ def _fail(source: str | None, key: str, reason: str) -> MjsoftError:
 
 
 def _finite(source, key, value, *, positive=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _fail(source, key, f"must be a finite number, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not is_finite(value):
+        raise _fail(source, key, f"must be a finite number, got {repr(value)[:40]}")
     if positive and not value > 0:
         raise _fail(source, key, f"must be positive, got {value!r}")
 
@@ -55,6 +56,10 @@ class Segment:
         _finite(source, f"{k}.inner_diameter", self.inner_diameter)
         _finite(source, f"{k}.l_min", self.l_min)
         _finite(source, f"{k}.l_max", self.l_max)
+        for name in ("length", "actuator_radius", "outer_diameter", "chamber_diameter", "l_min", "l_max"):
+            value = getattr(self, name)
+            if abs(value) > MAX_SIZE:
+                raise _fail(source, f"{k}.{name}", f"must not exceed {MAX_SIZE:g} m in size, got {value!r}")
         if self.inner_diameter < 0:
             raise _fail(source, f"{k}.inner_diameter", f"must not be negative, got {self.inner_diameter!r}")
         if self.inner_diameter >= self.outer_diameter:

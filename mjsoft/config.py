@@ -25,12 +25,29 @@ def read_toml(path: str | pathlib.Path) -> dict:
         raise MjsoftError("file not found", file=path) from None
     except tomllib.TOMLDecodeError as err:
         raise MjsoftError(f"not valid TOML ({err})", file=path) from None
+    except UnicodeDecodeError as err:
+        raise MjsoftError(f"not valid TOML (not UTF-8 text: byte {err.start})", file=path) from None
+    except IsADirectoryError:
+        raise MjsoftError("is a folder, not a TOML file", file=path) from None
     except OSError as err:
         raise MjsoftError(f"cannot read ({err.strerror})", file=path) from None
 
 
 def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def is_finite(x: Any) -> bool:
+    """``x`` is a finite number; False (not OverflowError) for an integer too large for a float."""
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 class Table:
@@ -71,8 +88,8 @@ class Table:
                 raise self.error(name, f"must be an integer, got {value!r}")
         elif not _is_number(value):
             raise self.error(name, f"must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise self.error(name, f"must be finite, got {value!r}")
+        if not is_finite(value):
+            raise self.error(name, f"must be finite, got {_short(value)}")
         if positive and not value > 0:
             raise self.error(name, f"must be positive, got {value!r}")
         if nonnegative and value < 0:
@@ -106,7 +123,7 @@ class Table:
             raise self.error(name, f"must be a list of numbers, got {value!r}")
         if length is not None and len(value) != length:
             raise self.error(name, f"must have {length} entries, got {len(value)}")
-        if not all(math.isfinite(v) for v in value):
+        if not all(is_finite(v) for v in value):
             raise self.error(name, "must hold finite numbers only")
         if nonnegative and any(v < 0 for v in value):
             raise self.error(name, "must not hold negative numbers")

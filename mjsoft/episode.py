@@ -267,11 +267,12 @@ def _check_outputs(args) -> None:
         from mjsoft import render
 
         render.check_video_request(args.video, args.size, args.fps, args.camera)
-    if args.json and pathlib.Path(args.json).is_dir():
-        raise MjsoftError(f"{args.json!r} is a folder, not a file name", key="--json")
+    if args.json:
+        record.check_output_file(args.json, "--json")
     out = pathlib.Path(args.out)
     if out.exists() and not out.is_dir():
         raise MjsoftError(f"{args.out!r} is a file, not a folder", key="--out")
+    record.check_output_file(out / "x", "--out")
 
 
 def _run_cmd(args) -> int:
@@ -281,12 +282,29 @@ def _run_cmd(args) -> int:
                           params={"command": " ".join(sys.argv)})
     print(summary_line(m))
     print(f"record: {path}")
-    if args.json:
-        record.write_json(args.json, m)
-    video = _media(args, path)
+    with _outputs_after(path):
+        if args.json:
+            record.write_json(args.json, m)
+        video = _media(args, path)
     if video:
         print(f"video: {video}")
     return 0
+
+
+class _outputs_after:
+    """Outputs written after a run: a file-system failure there is one line, and the record stays."""
+
+    def __init__(self, kept):
+        self.kept = kept
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, err, tb):
+        if kind is not None and issubclass(kind, OSError):
+            raise MjsoftError(f"cannot write {err.filename or 'an output'} ({err.strerror}); the run's record "
+                              f"is kept in {self.kept}") from None
+        return False
 
 
 def _compare_cmd(args) -> int:
@@ -301,9 +319,10 @@ def _compare_cmd(args) -> int:
     figs = plots.plot_comparison({"MFI": recs["mfi"], "APF": recs["apf"]}, folder / "comparison",
                                  title=f"{task.name} ({summary['plant']} plant), seed 0")
     print(f"plots: {', '.join(str(f) for f in figs)}")
-    if args.json:
-        record.write_json(args.json, {k: v for k, v in summary.items() if k != "runs"} | {"runs": summary["runs"]})
-    video = _media(args, recs["mfi"], recs["apf"])
+    with _outputs_after(folder):
+        if args.json:
+            record.write_json(args.json, {k: v for k, v in summary.items() if k != "runs"} | {"runs": summary["runs"]})
+        video = _media(args, recs["mfi"], recs["apf"])
     if video:
         print(f"video: {video}")
     print(f"records: {folder}")

@@ -177,6 +177,31 @@ def _json_default(obj):
     raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
 
 
+def check_output_file(path: str | os.PathLike, key: str, suffixes: tuple[str, ...] | None = None) -> pathlib.Path:
+    """Check, before any work, that a file can be written at ``path`` (its folder may not exist yet).
+
+    Raises a one-line MjsoftError naming ``key`` for a wrong suffix, a folder at ``path``, a file
+    where a folder of the path should be, or a folder that cannot take a new file.
+    """
+    path = pathlib.Path(path)
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise MjsoftError(f"must end in {' or '.join(suffixes)}, got {str(path)!r}", key=key)
+    if path.is_dir():
+        raise MjsoftError(f"{str(path)!r} is a folder, not a file name", key=key)
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise MjsoftError(f"cannot write {str(path)!r}: {str(parent)!r} is a file, not a folder", key=key)
+    try:   # the one sure test: make and remove a file there (root ignores permission bits)
+        fd, probe = tempfile.mkstemp(prefix=".mjsoft-probe-", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise MjsoftError(f"cannot write into {str(parent)!r} ({err.strerror})", key=key) from None
+    return path
+
+
 def write_json(path: str | os.PathLike, obj) -> pathlib.Path:
     """Write ``obj`` as indented JSON, atomically (temporary name, then rename)."""
     path = pathlib.Path(path)

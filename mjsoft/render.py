@@ -218,6 +218,10 @@ class FrameSource:
             raise MjsoftError(f"log qpos has {nq} entries, the task's model has nq = {self.model.nq} "
                               "(model changed since the run?)", file=str(record.path / "log.npz"),
                               key="qpos")
+        bad = np.flatnonzero(~np.isfinite(self.log["qpos"]).all(axis=1))
+        if bad.size:
+            raise MjsoftError(f"qpos has non-finite values (first at step {bad[0]}): nothing to draw there",
+                              file=str(record.path / "log.npz"), key="qpos")
         self.camera = self._camera_id(camera)
         self.data = mujoco.MjData(self.model)
         self.renderer = renderer or make_renderer(self.model, *size)
@@ -346,30 +350,37 @@ def _caption(log, i: int, name: str | None) -> list[str]:
 # ------------------------------------------------------------------------------------------- writing
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+MAX_SIDE = 8192          # px, largest frame side (MuJoCo's offscreen buffer)
+FPS_RANGE = (1.0, 240.0)  # frames per second a video may have
 
 
 def check_video_request(path, size: str, fps: float, camera: str, key: str = "--video") -> tuple[int, int]:
-    """Check a video request before anything runs: the file type, ``WxH``, ``fps`` and the camera name
-    (one of every model's cameras, or "free"). Returns (width, height)."""
+    """Check a video request before anything runs: the file type and place, ``WxH``, ``fps`` and the
+    camera name (one of every model's cameras, or "free"). Returns (width, height)."""
     from mjsoft.model import CAMERAS
+    from mjsoft.record import check_output_file
 
-    path = pathlib.Path(path)
-    if path.suffix.lower() not in VIDEO_SUFFIXES:
-        raise MjsoftError(f"must end in {' or '.join(VIDEO_SUFFIXES)}, got {str(path)!r}", key=key)
-    if path.is_dir():
-        raise MjsoftError(f"{str(path)!r} is a folder, not a file name", key=key)
+    path = check_output_file(path, key, VIDEO_SUFFIXES)
     wh = _check_size(parse_size(size), _codec(path))
-    if not (isinstance(fps, (int, float)) and fps > 0 and np.isfinite(fps)):
-        raise MjsoftError(f"must be a positive number, got {fps}", key="--fps")
+    check_fps(fps)
     if camera not in CAMERAS + ("free",):
         raise MjsoftError(f"no camera {camera!r}; the models have {', '.join(CAMERAS + ('free',))}", key="--camera")
     return wh
+
+
+def check_fps(fps: float) -> float:
+    lo, hi = FPS_RANGE
+    if not (isinstance(fps, (int, float)) and lo <= fps <= hi):
+        raise MjsoftError(f"must lie in {lo:g} .. {hi:g} frames per second, got {fps}", key="--fps")
+    return float(fps)
 
 
 def _check_size(size, codec: str) -> tuple[int, int]:
     w, h = (int(v) for v in size)
     if w < 2 or h < 2:
         raise MjsoftError(f"image size must be at least 2x2, got {w}x{h}", key="size")
+    if w > MAX_SIDE or h > MAX_SIDE:
+        raise MjsoftError(f"image size must be at most {MAX_SIDE}x{MAX_SIDE}, got {w}x{h}", key="size")
     if codec == "h264" and (w % 2 or h % 2):
         raise MjsoftError(f"H.264 video needs an even width and height, got {w}x{h}", key="size")
     return w, h
@@ -537,14 +548,19 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def _handler(args) -> int:
+    from mjsoft.record import check_output_file
+
     rec = load_record(args.record)
     size = parse_size(args.size)
-    if not args.fps > 0:
-        raise MjsoftError(f"must be positive, got {args.fps}", key="--fps")
+    check_fps(args.fps)
     outputs = []
     video = args.video or (None if (args.still or args.gif) else rec.path / f"video_{args.camera}.mp4")
     if video:
         check_video_request(video, args.size, args.fps, args.camera)
+    if args.still:
+        check_output_file(args.still, "--still", (".png",))
+    if args.gif:
+        check_output_file(args.gif, "--gif", (".gif",))
     model = model_for_record(rec)
     if video:
         n = len(frame_indices(rec.log["time"], args.fps))

@@ -27,25 +27,26 @@ def tasks_dir() -> pathlib.Path:
 
 def is_path(name_or_path: str | pathlib.Path) -> bool:
     """Whether a reference reads as a file path (``*.toml`` or with a folder) rather than a shipped name."""
-    p = pathlib.Path(name_or_path)
-    return p.suffix == ".toml" or len(p.parts) > 1
+    text = str(name_or_path)
+    p = pathlib.Path(text)
+    return p.suffix == ".toml" or len(p.parts) > 1 or text.startswith(".")
 
 
 def resolve(name_or_path: str | pathlib.Path, folder: pathlib.Path,
             base_dir: pathlib.Path | None = None) -> pathlib.Path | None:
     """A shipped name (``sim3``) or a path to a TOML file; None when neither exists.
 
-    A path is taken relative to ``base_dir`` when given (the folder of the file that names it),
-    else to the working directory. A bare name is a file of that name if one exists (a folder of
-    that name does not hide the shipped definition), else the shipped ``folder/<name>.toml``.
+    A path (``*.toml``, or with a folder: ``./my_arm``) is taken relative to ``base_dir`` when given
+    (the folder of the file that names it), else to the working directory. A bare name is always
+    the shipped ``folder/<name>.toml``: nothing in the working directory can hide it.
     """
+    if not is_path(name_or_path):
+        candidate = folder / f"{name_or_path}.toml"
+        return candidate if candidate.is_file() else None
     p = pathlib.Path(name_or_path)
     if base_dir is not None:
         p = pathlib.Path(base_dir) / p
-    if is_path(name_or_path) or p.is_file():
-        return p if p.is_file() else None
-    candidate = folder / f"{name_or_path}.toml"
-    return candidate if candidate.is_file() else None
+    return p if p.is_file() else None
 
 
 def find(name_or_path: str | pathlib.Path, folder: pathlib.Path, kind: str) -> pathlib.Path:

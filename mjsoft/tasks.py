@@ -21,6 +21,7 @@ from mjsoft.scene import SHAPES, SIZE_LEN, Obstacle, Scene
 
 PLANTS = ("kinematic", "length", "pressure")
 CONTROLLERS = ("mfi", "apf")
+MIN_CONTROL_DT = 0.001   # s: the physics runs whole steps of at most the plant's timestep per control period
 # Controller parameters that configure the environment's sensor (suite.Navigate), not only a policy.
 SENSOR_KEYS = ("active_points_per_segment", "r_l2")
 
@@ -184,6 +185,8 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
     control_dt = top.number("control_dt", 0.01, positive=True)
     if control_dt > duration:
         raise top.error("control_dt", f"must not exceed duration ({duration})")
+    if control_dt < MIN_CONTROL_DT:
+        raise top.error("control_dt", f"must be at least {MIN_CONTROL_DT} s (one physics step), got {control_dt}")
     settle_time = top.number("settle_time", 0.0, nonnegative=True)
     if settle_time >= duration:
         raise top.error("settle_time", f"must be shorter than duration ({duration}): the goal could never count "

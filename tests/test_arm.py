@@ -89,6 +89,9 @@ BAD = [
     (GOOD + "[[segment_overrides]]\nindex = 5\n", "segment_overrides[0].index", "1..3"),
     (GOOD + "[[segment_overrides]]\nindex = 1\nl_max = -1.0\n", "segment_overrides[0].l_min", "below"),
     ("name = [\n", None, "not valid TOML"),
+    (GOOD.replace("length = 0.15", "length = 1e308"), "segment.length", "must not exceed"),
+    (GOOD.replace("length = 0.15", "length = " + "9" * 400), "segment.length", "finite"),
+    (GOOD.replace("segments = 3", "segments = " + "9" * 400), "segments", ""),
 ]
 
 
@@ -102,6 +105,34 @@ def test_bad_files(tmp_path, text, key, reason):
     if key:
         assert f"'{key}'" in msg
     assert "\n" not in msg
+
+
+def test_files_that_are_not_utf8_text_are_one_line_errors(tmp_path):
+    for data in (GOOD.replace("my_arm", "m\xe9").encode("latin-1"), bytes(range(256))):
+        p = tmp_path / "arm.toml"
+        p.write_bytes(data)
+        with pytest.raises(MjsoftError, match="not valid TOML") as info:
+            load_arm(p)
+        assert str(p) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_bare_name_is_always_the_shipped_arm(tmp_path, monkeypatch):
+    (tmp_path / "sim3").write_text("not an arm\n")
+    monkeypatch.chdir(tmp_path)
+    assert load_arm("sim3").n_segments == 3
+    with pytest.raises(MjsoftError, match="not valid TOML"):
+        load_arm("./sim3")
+
+
+def test_cli_summary_uses_the_limits(tmp_path, capsys):
+    # Chambers that cannot reach l = 0: the straight tip is at the limits, the start at l_min.
+    p = write(tmp_path, GOOD.replace("l_min = 0.0", "l_min = 0.01"))
+    assert main(["arm", str(p)]) == 0
+    import json
+
+    info = json.loads(capsys.readouterr().out)
+    assert info["straight_tip_m"][2] == pytest.approx(3 * 0.16) == info["start_tip_m"][2]
+    assert info["reach_m"] == pytest.approx(3 * (0.15 + 0.044))
 
 
 def test_unknown_name():

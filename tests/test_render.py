@@ -256,3 +256,27 @@ def test_empty_partial_record_is_a_user_error(tmp_path, model):
             raise KeyboardInterrupt
     with pytest.raises(MjsoftError, match="no steps"):
         render.render_record(rec.path, tmp_path / "v.mp4", model=model, progress=False)
+
+
+def test_non_finite_qpos_is_refused(tmp_path, model):
+    rec = make_record(tmp_path, model, steps=5)
+    with np.load(rec / "log.npz") as f:
+        arrays = dict(f)
+    arrays["qpos"][2] = np.nan
+    np.savez(rec / "log.npz", **arrays)
+    with pytest.raises(MjsoftError, match="non-finite values .*step 2"):
+        render.still(rec, tmp_path / "s.png", model=model)
+    assert not (tmp_path / "s.png").exists()
+
+
+def test_outputs_are_checked_before_rendering(tmp_path, model):
+    rec = make_record(tmp_path, model, steps=5)
+    (tmp_path / "afile").write_text("x")
+    for argv, words in ((["--still", str(tmp_path)], "must end in .png"),
+                        (["--still", str(tmp_path / "afile" / "s.png")], "is a file, not a folder"),
+                        (["--gif", str(tmp_path / "afile" / "s.gif")], "is a file, not a folder"),
+                        (["--video", str(tmp_path / "v.avi")], "must end in .mp4 or .gif"),
+                        (["--fps", "1e-9"], "--fps"), (["--size", "20000x20000"], "at most")):
+        with pytest.raises(MjsoftError, match=words):
+            _cli(["render", str(rec), "--quiet", *argv])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["afile", rec.name])

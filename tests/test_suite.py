@@ -165,3 +165,20 @@ def test_readme_python_example_runs_and_reaches_the_goal():
     assert ts.last()
     assert env.task.reached_time is not None
     assert env.task.goal_distance(env.physics) < env.task.sampled.tolerance
+
+
+@pytest.mark.parametrize("controller", ["mfi", "apf"])
+def test_a_policy_refuses_a_non_finite_start(controller):
+    """The first command starts from the measured lengths: a NaN there is an error, never a NaN action."""
+    from mjsoft import MjsoftError, tasks
+    from mjsoft.episode import make_policy
+
+    task = tasks.load_task("prototype")
+    env = suite.make_environment(task, random=0, plant="kinematic")
+    ts = env.reset()
+    obs = dict(ts.observation, chamber_lengths=np.full(task.arm.n_chambers, np.nan))
+    with pytest.raises(MjsoftError, match="chamber_lengths"):
+        make_policy(controller, task)(ts._replace(observation=obs))
+    obs = dict(ts.observation, chamber_lengths=np.zeros(3))
+    with pytest.raises(MjsoftError, match="shape"):
+        make_policy(controller, task)(ts._replace(observation=obs))

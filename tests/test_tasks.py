@@ -138,6 +138,11 @@ BAD = [
     (GOOD + "\n[controller.apf]\nactive_points_per_segment = 2\n", "controller.apf.active_points_per_segment",
      "set it in [controller]"),
     (GOOD + "\n[controller]\ndamping = 0.0\n", "controller.damping", "positive"),
+    (GOOD.replace("duration = 5.0", "duration = 5.0\ncontrol_dt = 1e-300"), "control_dt", "at least"),
+    (GOOD + "\n[controller]\nactive_points_per_segment = 100000000\n", "controller.active_points_per_segment",
+     "1 .. 20"),
+    (GOOD + "\n[controller]\nv_d = " + "9" * 400 + "\n", "controller.v_d", "finite"),
+    (GOOD.replace("duration = 5.0", "duration = " + "9" * 400), "duration", "finite"),
     ("name = \n", None, "not valid TOML"),
 ]
 

@@ -11,6 +11,7 @@ the host's events) and ``metrics.json`` (summary; ``status`` is "done", "fault" 
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import json
 import math
@@ -52,21 +53,18 @@ def load_commands(path: str | os.PathLike, n: int) -> tuple[np.ndarray, dict]:
             with np.load(p) as data:
                 if key not in data:
                     raise MjsoftError(f"no array 'q_command' (has: {', '.join(data.files)})", file=str(p))
-                q = np.asarray(data[key], dtype=float)
+                q = _real(data[key], p, key)
                 if "time" in data and data["time"].size > 1:
                     meta.setdefault("time_step", float(np.median(np.diff(data["time"]))))
         elif p.suffix == ".npy":
-            q = np.asarray(np.load(p), dtype=float)
+            q = _real(np.load(p), p)
         elif p.suffix == ".csv":
-            try:
-                q = np.loadtxt(p, delimiter=",", ndmin=2)
-            except ValueError:
-                q = np.loadtxt(p, delimiter=",", ndmin=2, skiprows=1)
+            q = _read_csv(p, n)
         elif not p.exists():
             raise MjsoftError("no such file or record folder", file=str(p))
         else:
             raise MjsoftError("replay needs a record folder, .npz, .npy or .csv", file=str(p))
-    except (OSError, ValueError, json.JSONDecodeError) as err:
+    except (OSError, ValueError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise MjsoftError(f"cannot read commands: {err}", file=str(p)) from None
     if q.ndim != 2 or q.shape[1] != n or q.shape[0] == 0:
         raise MjsoftError(f"expected lengths of shape (T, {n}), got {q.shape}", file=str(p), key=key)
@@ -79,6 +77,49 @@ def load_commands(path: str | os.PathLike, n: int) -> tuple[np.ndarray, dict]:
             meta["dt"] = float(value)
             break
     return q, meta
+
+
+MAX_REPLAY_DT = 1.0   # s, the coarsest command stream a replay accepts (resampled to the control period)
+
+
+def resample(q: np.ndarray, dt_in: float, dt_out: float) -> np.ndarray:
+    """Commands (T, n) at period ``dt_in`` as a stream at ``dt_out`` <= ``dt_in``, linear between rows
+    over the same duration: a coarse record replays at its own speed in small pressure steps."""
+    if len(q) < 2 or dt_out >= dt_in:
+        return q
+    t_in = np.arange(len(q)) * dt_in
+    t_out = np.arange(int(np.floor(t_in[-1] / dt_out + 1e-9)) + 1) * dt_out
+    return np.stack([np.interp(t_out, t_in, q[:, j]) for j in range(q.shape[1])], axis=1)
+
+
+def _real(a, p, key=None) -> np.ndarray:
+    a = np.asarray(a)
+    if a.dtype.kind not in "biuf":
+        raise MjsoftError(f"lengths must be real numbers, got dtype {a.dtype}", file=str(p), key=key)
+    return a.astype(float)
+
+
+def _read_csv(p: pathlib.Path, n: int) -> np.ndarray:
+    """Rows of ``n`` comma-separated lengths; an optional first line of column names."""
+    rows = []
+    first = True
+    for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            row = [float(c) for c in line.split(",")]
+        except ValueError:
+            if first:
+                first = False
+                continue                                 # the header line
+            raise MjsoftError(f"line {i} is not {n} comma-separated numbers: {line[:60]!r}", file=str(p)) from None
+        first = False
+        if len(row) != n:
+            raise MjsoftError(f"line {i} has {len(row)} values, expected {n} (one per chamber)", file=str(p))
+        rows.append(row)
+    if not rows:
+        raise MjsoftError(f"no rows of {n} comma-separated lengths", file=str(p))
+    return np.array(rows, dtype=float)
 
 
 def task_commands(task_name: str, *, max_steps: int | None = None, seed: int = 0):
@@ -213,8 +254,9 @@ def drive(args) -> int:
     """Handler of ``mjsoft drive``."""
     from mjsoft.arm import load_arm
     from mjsoft.backends.base import DeviceFault, log_arrays
-    from mjsoft.backends.pipeline import InvalidCommand
+    from mjsoft.backends.pipeline import DEFAULT_DT, MAX_DT, InvalidCommand
     from mjsoft.backends.pneumatic import PneumaticBackend
+    from mjsoft.backends.protocol import WATCHDOG_S
 
     arm = load_arm(args.arm)
     if arm.planar:
@@ -223,17 +265,34 @@ def drive(args) -> int:
         raise MjsoftError("give exactly one of --port URL or --dry-run", key="--port")
     if args.fault and not args.dry_run:
         raise MjsoftError("--fault injects faults into the fake board: only with --dry-run", key="--fault")
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
+    out = pathlib.Path(args.out) if args.out else pathlib.Path("renders") / f"{stamp}_drive"
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise MjsoftError(f"{str(out)!r} exists{'' if out.is_dir() else ' as a file'}: the record needs a new "
+                          "or empty folder", key="--out")
+    if args.dt is not None and not 0 < args.dt <= MAX_DT:
+        raise MjsoftError(f"must lie in (0, {MAX_DT:g}] s, got {args.dt}", key="--dt")
+    if not 0 < args.ack_timeout <= WATCHDOG_S:
+        raise MjsoftError(f"must lie in (0, {WATCHDOG_S:g}] s (the board's watchdog), got {args.ack_timeout}",
+                          key="--ack-timeout")
     dt = args.dt
     if args.replay:
         commands, meta = load_commands(args.replay, arm.n_chambers)
         if dt is None:
-            dt = meta.get("dt", 0.02)
+            dt = meta.get("dt", DEFAULT_DT)
+            if dt > MAX_REPLAY_DT:
+                raise MjsoftError(f"the record's period {dt:g} s is above {MAX_REPLAY_DT:g} s: not a command "
+                                  "stream (give --dt to replay its rows at another period)", file=args.replay)
+            if dt > MAX_DT:
+                commands, dt = resample(commands, dt, DEFAULT_DT), DEFAULT_DT
         if args.steps:
             commands = commands[: args.steps]
         source = f"replay {args.replay} ({len(commands)} frames)"
     else:
         arm, task_dt, commands = task_commands(args.task, max_steps=args.steps, seed=args.seed)
         dt = task_dt if dt is None else dt
+        if dt > MAX_DT:
+            raise MjsoftError(f"the task's control period {dt:g} s is above {MAX_DT:g} s; give --dt", key="--task")
         source = f"task {args.task}"
 
     board = None
@@ -243,8 +302,6 @@ def drive(args) -> int:
         board = FakeRegulatorBoard.on_pty(n_channels=arm.n_chambers, p_max=arm.pressure_max,
                                           faults=Faults.parse(args.fault)).start()
         port = board.port
-    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
-    out = pathlib.Path(args.out) if args.out else pathlib.Path("renders") / f"{stamp}_drive"
     backend = PneumaticBackend(arm, port, pressure_map=args.map, dt=dt, slew_rate=args.slew_rate,
                                ack_timeout=args.ack_timeout, auto_arm=False)
     metrics = {"status": "interrupted", "source": source, "port": port, "dry_run": bool(args.dry_run),
@@ -279,10 +336,11 @@ def drive(args) -> int:
         if board is not None:
             board.stop()
         metrics["ended"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
-        metrics.update(summarize(log_arrays(backend.log(), arm.n_chambers), p_max=backend.pipeline.p_max,
-                                 max_step=backend.pipeline.max_step))
-        write_record(out, backend.log(), metrics, arm.n_chambers)
-        print(f"record: {out}", file=sys.stderr)
+        if backend.identity is not None:     # a board answered: what happened is worth a record
+            metrics.update(summarize(log_arrays(backend.log(), arm.n_chambers), p_max=backend.pipeline.p_max,
+                                     max_step=backend.pipeline.max_step))
+            write_record(out, backend.log(), metrics, arm.n_chambers)
+            print(f"record: {out}")
     if error is not None:
         if isinstance(error, InvalidCommand):
             raise MjsoftError(f"{error}; the rig has been vented", key="q_command")
@@ -301,13 +359,33 @@ def fake_device(args) -> int:
                  protocol=args.protocol, tau=args.tau)
 
 
-def _positive(text: str) -> float:
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return v
+
+
+def _positive_float(text: str) -> float:
     try:
         v = float(text)
     except ValueError:
         v = math.nan
     if not (v > 0 and math.isfinite(v)):
-        raise MjsoftError(f"must be a positive number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+    return v
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not 0 <= v < 2**31:
+        raise argparse.ArgumentTypeError(f"must lie in 0 .. 2**31 - 1, got {text}")
     return v
 
 
@@ -325,13 +403,15 @@ def add_cli(sub) -> None:
     src.add_argument("--task", help="task name or TOML file: run the navigation policy")
     src.add_argument("--replay", help="record folder (log.npz q_command), or a .npz/.npy/.csv of (T, 3N) m")
     d.add_argument("--arm", default="proto2", help="arm name or TOML file (default proto2; --task uses the task's)")
-    d.add_argument("--seed", type=int, default=0, help="--task: the episode's random seed")
+    d.add_argument("--seed", type=_seed, default=0, help="--task: the episode's random seed")
     d.add_argument("--map", default="paper", choices=("paper", "calibrated"), help="pressure map")
-    d.add_argument("--dt", type=float, default=None,
-                   help="control period, s (default: the record's dt, else 0.02)")
-    d.add_argument("--slew-rate", type=float, default=DEFAULT_SLEW_RATE, help="largest pressure rate, Pa/s")
-    d.add_argument("--ack-timeout", type=float, default=0.1, help="s to wait for each acknowledgement")
-    d.add_argument("--steps", type=int, default=None, help="stop after this many frames")
+    d.add_argument("--dt", type=_positive_float, default=None,
+                   help="control period, s, at most 0.1 (default: the record's dt, else 0.02; a coarser "
+                   "record is resampled to 0.02)")
+    d.add_argument("--slew-rate", type=_positive_float, default=DEFAULT_SLEW_RATE, help="largest pressure rate, Pa/s")
+    d.add_argument("--ack-timeout", type=_positive_float, default=0.1,
+                   help="s to wait for each acknowledgement, at most the board's 0.25 s watchdog")
+    d.add_argument("--steps", type=_positive_int, default=None, help="stop after this many frames")
     d.add_argument("--out", help="record folder (default renders/<UTC time>_drive)")
     d.add_argument("--yes", action="store_true", help="arm without asking (scripts)")
     d.add_argument("--clear-fault", action="store_true", help="clear a fault the board has latched, then arm")
@@ -347,10 +427,10 @@ def add_cli(sub) -> None:
     where.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (default)")
     where.add_argument("--tcp", metavar="HOST:PORT", help="serve on TCP, e.g. 127.0.0.1:5555")
     f.add_argument("--arm", default="proto2", help="take channel count and ceiling from this arm")
-    f.add_argument("--channels", type=int, default=None, help="override the channel count")
-    f.add_argument("--p-max", type=float, default=None, help="override the ceiling, Pa")
+    f.add_argument("--channels", type=_positive_int, default=None, help="override the channel count")
+    f.add_argument("--p-max", type=_positive_float, default=None, help="override the ceiling, Pa")
     f.add_argument("--protocol", type=int, default=P.PROTOCOL_VERSION, help="protocol version to announce")
-    f.add_argument("--tau", type=float, default=0.05, help="regulator time constant, s")
+    f.add_argument("--tau", type=_positive_float, default=0.05, help="regulator time constant, s")
     f.add_argument("--fault", action="append", default=[], metavar="NAME[=N]",
                    help=f"inject a fault: {', '.join(Faults.NAMES)}")
     f.set_defaults(func=fake_device)

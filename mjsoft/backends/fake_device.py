@@ -450,8 +450,10 @@ def serve(*, tcp: str | None = None, faults=(), n_channels: int = 6,
     if tcp:
         host, _, port = tcp.rpartition(":")
         try:
+            if not port.isdigit() or not 0 <= int(port) < 65536:
+                raise ValueError(f"port must be an integer in 0 .. 65535 (0: any free port), got {port!r}")
             board = FakeRegulatorBoard.on_tcp(host or "127.0.0.1", int(port), **kw)
-        except (ValueError, OSError) as err:
+        except (ValueError, OSError, OverflowError) as err:
             raise MjsoftError(f"cannot listen on {tcp}: {err}", key="--tcp") from None
     else:
         board = FakeRegulatorBoard.on_pty(**kw)

@@ -19,6 +19,8 @@ from mjsoft.errors import MjsoftError
 
 DEFAULT_SLEW_RATE = 1.0e6     # Pa/s: 0 -> 300 kPa in 0.3 s (estimate, gentle on the elastomer)
 DEFAULT_DT = 0.02             # s, control period (50 Hz)
+MAX_DT = 0.1                  # s, longest control period: each frame may step by slew_rate × dt, so a long
+                              # period would turn the ramp into one jump (0.1 s: 100 kPa at the default rate)
 RESOLUTION = 1.0              # Pa, the wire's pressure quantum (integer Pa)
 
 
@@ -141,8 +143,9 @@ class CommandPipeline:
 
     def __init__(self, arm, pressure_map="paper", *, dt: float = DEFAULT_DT,
                  slew_rate: float = DEFAULT_SLEW_RATE, p_max: float | None = None):
-        if not (dt > 0 and math.isfinite(dt)):
-            raise MjsoftError(f"control period must be positive, got {dt}", key="dt")
+        if not (isinstance(dt, (int, float)) and 0 < dt <= MAX_DT):
+            raise MjsoftError(f"control period must lie in (0, {MAX_DT:g}] s (each frame may change the pressure "
+                              f"by slew rate × period), got {dt}", key="dt")
         if not (slew_rate > 0 and math.isfinite(slew_rate)):
             raise MjsoftError(f"slew rate must be positive, got {slew_rate}", key="slew_rate")
         self.arm = arm

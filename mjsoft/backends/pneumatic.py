@@ -46,6 +46,10 @@ class PneumaticBackend(Backend):
                  baudrate: int = P.BAUDRATE, auto_arm: bool = True, serial=None, clock=time.monotonic):
         self.arm_params = arm
         self.port = port
+        if not (isinstance(ack_timeout, (int, float)) and 0 < ack_timeout <= P.WATCHDOG_S):
+            # A NaN deadline never expires; one beyond the board's watchdog lets it vent unnoticed.
+            raise MjsoftError(f"must lie in (0, {P.WATCHDOG_S:g}] s (the board's watchdog), got {ack_timeout}",
+                              key="ack_timeout")
         self.pipeline = CommandPipeline(arm, pressure_map, dt=dt, slew_rate=slew_rate)
         self.n = arm.n_chambers
         self.ack_timeout = float(ack_timeout)

@@ -11,9 +11,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from mjsoft.config import is_finite
 from mjsoft.errors import MjsoftError
 
 MODES = ("auto", "full", "tip_only")
+MAX_ACTIVE_POINTS = 20   # per segment: the sensor and the guard cost grow with it (the suite uses 3-5)
 LIMIT_MODES = ("active_set", "clip")
 
 
@@ -66,20 +68,21 @@ class CommonParams:
                 if not isinstance(value, bool):
                     raise MjsoftError(f"must be true or false, got {value!r}", key=f.name)
             elif f.name == "active_points_per_segment":
-                if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                    raise MjsoftError(f"must be a positive integer, got {value!r}", key=f.name)
+                if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_ACTIVE_POINTS:
+                    raise MjsoftError(f"must be an integer in 1 .. {MAX_ACTIVE_POINTS}, got {repr(value)[:40]}",
+                                      key=f.name)
             elif f.name == "r_ref":
                 try:
                     vec = tuple(float(x) for x in value)
-                except (TypeError, ValueError):
+                except (TypeError, ValueError, OverflowError):
                     raise MjsoftError(f"must be three numbers, got {value!r}", key=f.name) from None
                 norm = math.sqrt(sum(x * x for x in vec)) if len(vec) == 3 else 0.0
                 if len(vec) != 3 or not math.isfinite(norm) or norm == 0.0:
                     raise MjsoftError(f"must be a non-zero, finite 3-vector, got {value!r}", key=f.name)
                 object.__setattr__(self, f.name, tuple(x / norm for x in vec))
             else:
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                    raise MjsoftError(f"must be a finite number, got {value!r}", key=f.name)
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not is_finite(value):
+                    raise MjsoftError(f"must be a finite number, got {repr(value)[:40]}", key=f.name)
                 if value < 0 or (value == 0 and f.name not in _MAY_BE_ZERO):
                     raise MjsoftError(f"must be {'non-negative' if f.name in _MAY_BE_ZERO else 'positive'}"
                                       f", got {value!r}", key=f.name)

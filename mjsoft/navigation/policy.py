@@ -85,9 +85,14 @@ class ReactivePolicy:
         return None if self._q is None else self._q.copy()
 
     def _start(self, obs) -> None:
-        q = np.clip(np.asarray(obs["chamber_lengths"], float), self.arm.q_min, self.arm.q_max)
+        q = np.asarray(obs["chamber_lengths"], float)
         if q.shape != (self.arm.n_chambers,):
             raise MjsoftError(f"must have shape ({self.arm.n_chambers},), got {q.shape}", key="chamber_lengths")
+        if not np.all(np.isfinite(q)):
+            # The first command starts from the measured lengths: without them there is nothing to hold.
+            raise MjsoftError("non-finite on the first step: no start configuration to command from",
+                              key="chamber_lengths")
+        q = np.clip(q, self.arm.q_min, self.arm.q_max)
         m = len(self.points)
         if np.shape(obs["body_points"]) != (m, 3) or np.shape(obs["sensed_points"]) != (m + 1, 3):
             raise MjsoftError(f"body_points must be ({m}, 3) and sensed_points ({m + 1}, 3) for "
@@ -97,10 +102,14 @@ class ReactivePolicy:
                               key="body_points")
         if self._off:
             base = np.asarray(obs.get("base_position", np.zeros(2)), float).reshape(2)
+            if not np.all(np.isfinite(base)):
+                raise MjsoftError("non-finite on the first step: no start configuration to command from",
+                                  key="base_position")
             q = np.concatenate([base, q])
         self._q = q
         v = obs.get("tip_velocity")
-        self._v_t = np.zeros(3) if v is None else np.asarray(v, float).reshape(3).copy()
+        v = np.zeros(3) if v is None else np.asarray(v, float).reshape(3)
+        self._v_t = v.copy() if np.all(np.isfinite(v)) else np.zeros(3)
 
     def _guard_task(self, qdot, excess, G, b, J_t, lo, hi, J_b, pdot_b, lam_b, z):
         """Re-solve with the violated barrier rows held as equalities G_a q_dot = b_a, weighted

@@ -93,6 +93,7 @@ def test_drive_refuses_a_real_port_without_confirmation(tmp_path, board, arm, ca
 @pytest.mark.parametrize("content, words", [
     (np.zeros((5, 4)), r"shape \(T, 6\)"),
     (np.full((5, 6), np.nan), "row 0 has non-finite"),
+    (np.zeros((5, 6), dtype=complex), "real numbers"),
 ])
 def test_bad_replay_files_are_user_errors(tmp_path, arm, content, words):
     src = tmp_path / "bad.npy"
@@ -185,3 +186,83 @@ def test_load_commands_from_a_run_record(tmp_path, arm):
     got, meta = load_commands(rec, arm.n_chambers)
     np.testing.assert_array_equal(got, q)
     assert meta["dt"] == pytest.approx(0.01) and meta["status"] == "reached"
+
+
+@pytest.mark.parametrize("text, words", [
+    ("", "no rows"),
+    ("l11,l12,l13,l21,l22,l23\n", "no rows"),
+    ("0,0,0,0,0,0\n0,0,0\n", "line 2 has 3 values, expected 6"),
+    ("a,b,c,d,e,f\n0,0,0,0,0,0\nx,0,0,0,0,0\n", "line 3 is not 6 comma-separated numbers"),
+    ("0;0;0;0;0;0\n0;0;0;0;0;0\n", "line 2 is not"),
+])
+def test_bad_csv_replays_name_the_line(tmp_path, arm, text, words):
+    src = tmp_path / "q.csv"
+    src.write_text(text)
+    with pytest.raises(MjsoftError, match=words):
+        load_commands(src, arm.n_chambers)
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--ack-timeout", "nan"], "--ack-timeout"),      # a NaN deadline never expires
+    (["--ack-timeout", "0"], "--ack-timeout"),
+    (["--ack-timeout", "1"], "watchdog"),
+    (["--dt", "5"], "--dt"),                          # one frame would be a 5 s pressure step
+    (["--steps", "0"], "--steps"),
+    (["--slew-rate", "-1"], "--slew-rate"),
+])
+def test_drive_arguments_are_checked_before_connecting(tmp_path, arm, capsys, argv, words):
+    src = tmp_path / "q.npy"
+    np.save(src, np.tile(arm.l_mid, (5, 1)))
+    out = tmp_path / "rec"
+    try:
+        rc = cli.main(["drive", "--dry-run", "--replay", str(src), "--out", str(out), "--quiet", *argv])
+    except SystemExit as stop:           # argparse's own type errors
+        rc = stop.code
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and words in err and len(err.splitlines()) == 1
+    assert not out.exists()              # nothing connected, nothing recorded
+
+
+def test_drive_never_overwrites_a_folder(tmp_path, arm, capsys):
+    src = tmp_path / "q.npy"
+    np.save(src, np.tile(arm.l_mid, (5, 1)))
+    rc, out = _drive(tmp_path, "--replay", str(src))
+    assert rc == 0
+    before = (out / "log.npz").read_bytes()
+    rc, _ = _drive(tmp_path, "--replay", str(src))
+    assert rc == 2 and "new or empty folder" in capsys.readouterr().err
+    assert (out / "log.npz").read_bytes() == before
+    (tmp_path / "afile").write_text("x")
+    assert cli.main(["drive", "--dry-run", "--replay", str(src), "--out", str(tmp_path / "afile")]) == 2
+
+
+def test_a_port_that_does_not_open_leaves_no_record(tmp_path, arm, capsys):
+    src = tmp_path / "q.npy"
+    np.save(src, np.tile(arm.l_mid, (5, 1)))
+    out = tmp_path / "rec"
+    rc = cli.main(["drive", "--port", str(tmp_path / "no-such-tty"), "--yes", "--replay", str(src), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and not out.exists()
+
+
+def test_a_coarse_record_is_resampled_not_jumped(tmp_path, arm):
+    """A 1 s record from l_min to l_max replays over the same time in small steps, not in one frame."""
+    src = tmp_path / "coarse.npz"
+    q = np.vstack([arm.q_min, arm.q_max, arm.q_max])
+    np.savez(src, q_command=q, time=np.arange(3) * 1.0)
+    out = tmp_path / "rec"
+    assert cli.main(["drive", "--dry-run", "--replay", str(src), "--out", str(out), "--quiet"]) == 0
+    metrics, _, _ = _check_record(out, arm)
+    assert metrics["dt"] == pytest.approx(0.02) and metrics["n_frames"] == 101     # 2 s at 0.02 s
+    assert metrics["step_max"] < 0.05 * arm.pressure_max
+
+
+@pytest.mark.parametrize("argv", [["--channels", "-1"], ["--p-max", "nan"], ["--p-max", "inf"], ["--tau", "0"],
+                                  ["--tcp", "127.0.0.1:99999"]])
+def test_fake_device_bad_arguments(capsys, argv):
+    try:
+        rc = cli.main(["fake-device", *argv])
+    except SystemExit as stop:
+        rc = stop.code
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
