@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from mjsoft import kinematics, record, tasks
+from mjsoft import argtypes, kinematics, record, tasks
 from mjsoft.errors import MjsoftError
 
 CONTROLLERS = ("mfi", "apf")
@@ -51,7 +51,7 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
     """
     from mjsoft import suite
 
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**31:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= argtypes.MAX_SEED:
         raise MjsoftError(f"must be an integer in 0 .. 2**31 - 1, got {seed!r}", key="seed")
     task = task.with_plant(plant)
     if env is None:
@@ -405,26 +405,6 @@ def bench_episode(args) -> int:
     return 0
 
 
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if not 0 <= v < 2**31:
-        raise argparse.ArgumentTypeError(f"must lie in 0 .. 2**31 - 1, got {text}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return v
-
-
 def _common(p, video=True):
     p.add_argument("task", help=f"shipped task ({', '.join(tasks.available_tasks())}) or a task TOML file")
     p.add_argument("--plant", choices=tasks.PLANTS, default=None, help="override the task's plant")
@@ -441,14 +421,14 @@ def add_cli(sub) -> None:
     p = sub.add_parser("run", help="one closed-loop episode of a task")
     _common(p)
     p.add_argument("--controller", choices=CONTROLLERS, default="mfi")
-    p.add_argument("--seed", type=_seed, default=0, help="episode seed, 0 to 2**31 - 1 (default 0)")
+    p.add_argument("--seed", type=argtypes.seed, default=0, help="episode seed, 0 to 2**31 - 1 (default 0)")
     p.set_defaults(func=_run_cmd)
     p = sub.add_parser("compare", help="MFI and APF on the same seeds: table, plots, video")
     _common(p)
-    p.add_argument("--seeds", type=_positive_int, default=20)
+    p.add_argument("--seeds", type=argtypes.positive_int, default=20)
     p.add_argument("--first-only", action="store_true", help="keep only the seed-0 records")
     p.set_defaults(func=_compare_cmd)
     p = sub.add_parser("demo", help="scene (a): MFI vs APF table, Fig. 4-style plot and side-by-side video")
-    p.add_argument("--seeds", type=_positive_int, default=5)
+    p.add_argument("--seeds", type=argtypes.positive_int, default=5)
     p.add_argument("--out", default="renders/demo")
     p.set_defaults(func=_demo_cmd)

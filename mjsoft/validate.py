@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from mjsoft import kinematics
+from mjsoft import argtypes, kinematics
 from mjsoft.arm import load_arm
 
 TIP_RATE = 1.0e-4      # m/s
@@ -283,18 +283,8 @@ def _cmd_validate(args) -> int:
     return 0
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return v
-
-
 def _links(text: str) -> int:
-    v = _positive_int(text)
+    v = argtypes.positive_int(text)
     if v < 2:
         raise argparse.ArgumentTypeError(f"must be at least 2 (a joint sits between two discs), got {text}")
     return v
@@ -306,8 +296,8 @@ def add_cli(subparsers) -> None:
     p.add_argument("--arm", default="sim3", help="sim3 | proto2 | path to an arm TOML (default sim3)")
     p.add_argument("--mode", default="length", choices=("length", "pressure", "kinematic"))
     p.add_argument("--gravity", default="off", choices=("on", "off"))
-    p.add_argument("--samples", type=_positive_int, default=50)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--samples", type=argtypes.positive_int, default=50)
+    p.add_argument("--seed", type=argtypes.seed, default=0)
     p.add_argument("--links", type=_links, default=None, help="links per segment (at least 2)")
     p.add_argument("--pressure-map", default="calibrated", choices=("calibrated", "paper"))
     p.add_argument("--json", default=None, metavar="FILE")

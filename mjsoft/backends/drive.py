@@ -11,7 +11,6 @@ the host's events) and ``metrics.json`` (summary; ``status`` is "done", "fault" 
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import json
 import math
@@ -22,6 +21,7 @@ import time
 
 import numpy as np
 
+from mjsoft import argtypes
 from mjsoft.errors import MjsoftError
 
 
@@ -359,36 +359,6 @@ def fake_device(args) -> int:
                  protocol=args.protocol, tau=args.tau)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = math.nan
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
-    return v
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if not 0 <= v < 2**31:
-        raise argparse.ArgumentTypeError(f"must lie in 0 .. 2**31 - 1, got {text}")
-    return v
-
-
 def add_cli(sub) -> None:
     from mjsoft.backends import protocol as P
     from mjsoft.backends.fake_device import Faults
@@ -403,15 +373,16 @@ def add_cli(sub) -> None:
     src.add_argument("--task", help="task name or TOML file: run the navigation policy")
     src.add_argument("--replay", help="record folder (log.npz q_command), or a .npz/.npy/.csv of (T, 3N) m")
     d.add_argument("--arm", default="proto2", help="arm name or TOML file (default proto2; --task uses the task's)")
-    d.add_argument("--seed", type=_seed, default=0, help="--task: the episode's random seed")
+    d.add_argument("--seed", type=argtypes.seed, default=0, help="--task: the episode's random seed")
     d.add_argument("--map", default="paper", choices=("paper", "calibrated"), help="pressure map")
-    d.add_argument("--dt", type=_positive_float, default=None,
+    d.add_argument("--dt", type=argtypes.positive_float, default=None,
                    help="control period, s, at most 0.1 (default: the record's dt, else 0.02; a coarser "
                    "record is resampled to 0.02)")
-    d.add_argument("--slew-rate", type=_positive_float, default=DEFAULT_SLEW_RATE, help="largest pressure rate, Pa/s")
-    d.add_argument("--ack-timeout", type=_positive_float, default=0.1,
+    d.add_argument("--slew-rate", type=argtypes.positive_float, default=DEFAULT_SLEW_RATE,
+                   help="largest pressure rate, Pa/s")
+    d.add_argument("--ack-timeout", type=argtypes.positive_float, default=0.1,
                    help="s to wait for each acknowledgement, at most the board's 0.25 s watchdog")
-    d.add_argument("--steps", type=_positive_int, default=None, help="stop after this many frames")
+    d.add_argument("--steps", type=argtypes.positive_int, default=None, help="stop after this many frames")
     d.add_argument("--out", help="record folder (default renders/<UTC time>_drive)")
     d.add_argument("--yes", action="store_true", help="arm without asking (scripts)")
     d.add_argument("--clear-fault", action="store_true", help="clear a fault the board has latched, then arm")
@@ -427,10 +398,10 @@ def add_cli(sub) -> None:
     where.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (default)")
     where.add_argument("--tcp", metavar="HOST:PORT", help="serve on TCP, e.g. 127.0.0.1:5555")
     f.add_argument("--arm", default="proto2", help="take channel count and ceiling from this arm")
-    f.add_argument("--channels", type=_positive_int, default=None, help="override the channel count")
-    f.add_argument("--p-max", type=_positive_float, default=None, help="override the ceiling, Pa")
+    f.add_argument("--channels", type=argtypes.positive_int, default=None, help="override the channel count")
+    f.add_argument("--p-max", type=argtypes.positive_float, default=None, help="override the ceiling, Pa")
     f.add_argument("--protocol", type=int, default=P.PROTOCOL_VERSION, help="protocol version to announce")
-    f.add_argument("--tau", type=_positive_float, default=0.05, help="regulator time constant, s")
+    f.add_argument("--tau", type=argtypes.positive_float, default=0.05, help="regulator time constant, s")
     f.add_argument("--fault", action="append", default=[], metavar="NAME[=N]",
                    help=f"inject a fault: {', '.join(Faults.NAMES)}")
     f.set_defaults(func=fake_device)

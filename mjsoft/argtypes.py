@@ -1,0 +1,41 @@
+"""argparse types shared by the sub-commands: a bad value is argparse's one-line usage error (exit 2)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+MAX_SEED = 2**31 - 1   # dm_control seeds the task's RandomState with it
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (counts: seeds, samples, steps, channels)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return v
+
+
+def seed(text: str) -> int:
+    """A random seed in 0 .. MAX_SEED."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not 0 <= v <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must lie in 0 .. 2**31 - 1, got {text}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (periods, rates, timeouts, pressures); NaN and inf are refused."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+    return v
