@@ -8,26 +8,24 @@ import math
 MAX_SEED = 2**31 - 1   # dm_control seeds the task's RandomState with it
 
 
-def positive_int(text: str) -> int:
-    """An integer >= 1 (counts: seeds, samples, steps, channels)."""
+def _integer(text: str, lo: int, hi: int | None, what: str) -> int:
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    if v < lo or (hi is not None and v > hi):
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
     return v
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (counts: seeds, samples, steps, channels)."""
+    return _integer(text, 1, None, "a positive integer")
 
 
 def seed(text: str) -> int:
     """A random seed in 0 .. MAX_SEED."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if not 0 <= v <= MAX_SEED:
-        raise argparse.ArgumentTypeError(f"must lie in 0 .. 2**31 - 1, got {text}")
-    return v
+    return _integer(text, 0, MAX_SEED, "in 0 .. 2**31 - 1")
 
 
 def positive_float(text: str) -> float:
