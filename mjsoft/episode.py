@@ -350,10 +350,14 @@ def bench_episode(args) -> int:
     from mjsoft import suite
 
     quick = getattr(args, "quick", False)
+    links = getattr(args, "links", None)      # the dynamic plants' links per segment (None: the default)
+    if links is not None and links < 2:
+        raise MjsoftError(f"must be at least 2, got {links}", key="--links")
     rows = []
     for task_name, plant in (("plane", "length"), ("plane", "kinematic"), ("prototype", "pressure")):
         task = tasks.load_task(task_name).with_plant(plant)
-        env = suite.make_environment(task, random=0, time_limit=2.0 if quick else 6.0)
+        env = suite.make_environment(task, random=0, time_limit=2.0 if quick else 6.0,
+                                     links_per_segment=None if plant == "kinematic" else links)
         tape: dict = {"ctrl": []}
 
         def on_step(physics, tape=tape):
@@ -391,7 +395,7 @@ def bench_episode(args) -> int:
             mm.qpos_spring[:] = spring
         rows.append((task_name, plant, m["steps"], n_phys, t_episode, t_raw, m["controller_us_per_step"]))
     print("mjsoft bench episode  (MFI, one core; episode = env.step + policy + metrics; raw = bare mj_step "
-          "replay of the same steps)")
+          f"replay of the same steps; links per segment: {links or 'default'})")
     print(f"{'task':10}{'plant':10}{'ctrl steps':>11}{'phys steps':>11}{'episode s':>10}{'mj_step s':>10}"
           f"{'ratio':>7}   per control step, us: {'raw':>6}{'policy':>7}{'rest':>6}{'x real time':>12}")
     for name, plant, n, nphys, te, tr, us in rows:

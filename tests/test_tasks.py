@@ -47,7 +47,7 @@ def test_shipped_tasks_load_and_round_trip(name, tmp_path):
     assert again == task
 
 
-@pytest.mark.parametrize("path", sorted((pathlib.Path(__file__).parents[1] / "docs" / "scenes").glob("*.toml")),
+@pytest.mark.parametrize("path", sorted((pathlib.Path(__file__).parents[1] / "docs" / "scenes").rglob("*.toml")),
                          ids=lambda p: p.stem)
 def test_documented_user_scenes_load_and_round_trip(path, tmp_path):
     # docs/scenes: user-style task files (not suite tasks) that docs/navigation.md reports results on.
