@@ -224,3 +224,26 @@ def test_apf_fields():
     np.testing.assert_allclose(t["F_rep"], 0.0)
     Fb, _ = fl.apf_body_field(p, np.array([0.0, 0.01, 0.0]), r_o, p, g, prm)
     assert Fb[0] < 0 and Fb[1] == pytest.approx(-prm.K_damp * 0.01)
+
+
+def test_slow_turning_rule_bounds_the_avoidance_turn_rate():
+    """Below v_d the avoidance field (10) scales with the speed: it turns p_dot at no more than the
+    rate it has at v_d (f / v_d), where the paper's field turns it at f / |p_dot| (unbounded as the
+    tip slows down near the goal). At and above v_d, and with the rule off, it is the paper's (10)."""
+    from mjsoft.navigation import MFIParams
+
+    paper = MFIParams(avoid_turn_cap=False)
+    p, g = np.zeros(3), np.array([0.02, 0.0, 0.0])       # inside r_gl: the PD region, where the tip slows
+    r_o = np.array([0.0, 0.015, 0.0])                    # an obstacle inside r_b
+    f = fl.avoidance_gain(0.015, PRM.c_perp, PRM.r_b)
+    for speed in (1e-4, 1e-3, 0.01, PRM.v_d, 0.05):
+        v = speed * np.array([0.6, 0.0, 0.8])
+        _, capped = fl.mfi_tip_field(p, v, g, r_o, PRM)
+        _, original = fl.mfi_tip_field(p, v, g, r_o, paper)
+        turn = np.linalg.norm(capped["F_a"]) / speed      # rad/s (F_a is orthogonal to p_dot)
+        assert capped["F_a"] @ v == pytest.approx(0.0, abs=1e-15)
+        assert turn <= f / PRM.v_d * (1 + 1e-12)
+        if speed >= PRM.v_d:
+            np.testing.assert_allclose(capped["F_a"], original["F_a"])
+        else:
+            np.testing.assert_allclose(capped["F_a"], original["F_a"] * speed / PRM.v_d)

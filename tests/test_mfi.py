@@ -305,3 +305,24 @@ def test_stall_rule_frees_a_straight_arm_held_by_the_fields():
     freed = ks.run(MFIPolicy(SIM3), goal, block, steps=3000)
     assert stuck["first_reached"] is None and stuck["final_error"] > 0.05
     assert freed["first_reached"] is not None and freed["min_clearance"] > 0.0
+
+
+def test_slow_turning_rule_lets_the_tip_settle_beside_an_obstacle():
+    """docs/scenes/sweep/sphere_above_aside, seed 4: the goal lies 35 mm from a sphere, so the avoidance
+    field still acts in the PD region. With the paper's field the slowing tip is turned ever faster
+    and circles 11 mm from the goal; with the slow-turning rule it settles on the goal."""
+    import dataclasses
+    import pathlib
+
+    from mjsoft import tasks
+    from mjsoft.episode import run_episode
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "docs" / "scenes" / "sweep" / "sphere_above_aside.toml"
+    task = dataclasses.replace(tasks.load_task(path), duration=35.0)
+    ends = {}
+    for cap in (True, False):
+        t = dataclasses.replace(task, controller={"mfi": {"avoid_turn_cap": cap}})
+        m, _ = run_episode(t, "mfi", seed=4, plant="kinematic", out_dir=None, log_steps=False)
+        ends[cap] = m
+    assert ends[True]["status"] == "reached" and ends[True]["collisions"] == 0
+    assert ends[False]["status"] == "timeout" and ends[False]["final_error_m"] > 2 * task.tolerance

@@ -154,8 +154,11 @@ def reference_mfi_tip_field(p, v, p_g, r_o, prm):
         if r > 0.0 and (r < prm.r_l or r < prm.r_b):
             l_o = fields.artificial_current(l_a, n, prm.head_on_sin, r_g)
             l_ob = l_o if prm.tip_current_xy == "never" else fields.project_xy(l_o, prm.tip_current_xy == "up")
+            f_a = fields.avoidance_gain(r, prm.c_perp, prm.r_b)
+            if prm.avoid_turn_cap:
+                f_a *= min(speed / prm.v_d, 1.0)           # the slow-turning rule
             F = fields.boundary_field(l_a, l_ob, prm.c, fields.boundary_gain(r, speed, prm.r_l)) + \
-                fields.avoidance_field(l_a, n, l_o, fields.avoidance_gain(r, prm.c_perp, prm.r_b))
+                fields.avoidance_field(l_a, n, l_o, f_a)
     if fields.norm(r_g) >= prm.r_gl:
         return F + fields.geometric_control(v, r_g, np.asarray(prm.r_ref), prm.K_omega) + \
             fields.speed_control(speed, l_a, prm.v_d, prm.K_v)

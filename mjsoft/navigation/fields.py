@@ -248,6 +248,11 @@ def mfi_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray
                 l_ob = (l_o[0], l_o[1], 0.0)
             F = _boundary_f(l_a, l_ob, prm.c * boundary_gain(r, speed, prm.r_l))
             f = avoidance_gain(r, prm.c_perp, prm.r_b)
+            if prm.avoid_turn_cap and speed < prm.v_d:
+                # (10) does no work, it only turns p_dot, at |F_a| / |p_dot| rad/s: unbounded as the
+                # speed falls (near the goal, in the PD region). Below v_d it scales with the speed,
+                # so it turns p_dot no faster than at v_d (docs/navigation.md, "slow turning").
+                f *= speed / prm.v_d
             dn = l_a[0] * n[0] + l_a[1] * n[1] + l_a[2] * n[2]
             do = l_a[0] * l_o[0] + l_a[1] * l_o[1] + l_a[2] * l_o[2]
             F_a = tuple(f * (dn * l_o[i] - do * n[i]) for i in range(3))

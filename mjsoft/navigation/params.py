@@ -64,7 +64,7 @@ class CommonParams:
                 choices = _CHOICES[f.name]
                 if value not in choices:
                     raise MjsoftError(f"must be one of {', '.join(choices)}; got {value!r}", key=f.name)
-            elif f.name == "preserve_speed":
+            elif f.name in ("preserve_speed", "avoid_turn_cap"):
                 if not isinstance(value, bool):
                     raise MjsoftError(f"must be true or false, got {value!r}", key=f.name)
             elif f.name == "active_points_per_segment":
@@ -151,6 +151,9 @@ class MFIParams(CommonParams):
     r_b: float = 0.03             # m
     # Head-on rule for Eq. (7): |l_o| is kept at least head_on_sin (sine of the smallest approach angle).
     head_on_sin: float = 0.1      # -
+    # Slow-turning rule (not in the paper; docs/navigation.md): below v_d the avoidance field (10)
+    # scales with |p_dot| / v_d, so it never turns p_dot faster than at v_d. False: the paper's (10).
+    avoid_turn_cap: bool = True
     # Sec. IV: the tip's current of Eq. (7) is projected into the xy plane "up" (when its z component
     # is positive, the paper's rule), "always" or "never" (Eq. (8) only; Eq. (10) keeps the true current).
     tip_current_xy: str = "up"
