@@ -282,7 +282,7 @@ def _run_cmd(args) -> int:
                           params={"command": " ".join(sys.argv)})
     print(summary_line(m))
     print(f"record: {path}")
-    with _outputs_after(path):
+    with _OutputsAfter(path):
         if args.json:
             record.write_json(args.json, m)
         video = _media(args, path)
@@ -291,7 +291,7 @@ def _run_cmd(args) -> int:
     return 0
 
 
-class _outputs_after:
+class _OutputsAfter:
     """Outputs written after a run: a file-system failure there is one line, and the record stays."""
 
     def __init__(self, kept):
@@ -319,7 +319,7 @@ def _compare_cmd(args) -> int:
     figs = plots.plot_comparison({"MFI": recs["mfi"], "APF": recs["apf"]}, folder / "comparison",
                                  title=f"{task.name} ({summary['plant']} plant), seed 0")
     print(f"plots: {', '.join(str(f) for f in figs)}")
-    with _outputs_after(folder):
+    with _OutputsAfter(folder):
         if args.json:
             record.write_json(args.json, {k: v for k, v in summary.items() if k != "runs"} | {"runs": summary["runs"]})
         video = _media(args, recs["mfi"], recs["apf"])
