@@ -28,6 +28,11 @@ def seed(text: str) -> int:
     return _integer(text, 0, MAX_SEED, "in 0 .. 2**31 - 1")
 
 
+def links_per_segment(text: str) -> int:
+    """Links per rod segment: at least 2 (a joint sits between two discs)."""
+    return _integer(text, 2, None, "at least 2 (a joint sits between two discs)")
+
+
 def positive_float(text: str) -> float:
     """A finite number > 0 (periods, rates, timeouts, pressures); NaN and inf are refused."""
     try:

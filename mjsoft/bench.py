@@ -83,6 +83,6 @@ def add_cli(sub) -> None:
     p.add_argument("target", choices=sorted(_TARGETS))
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
     p.add_argument("--arm", default=None, help="arm for the kinematics benchmark (default sim3)")
-    p.add_argument("--links", type=argtypes.positive_int, default=None,
+    p.add_argument("--links", type=argtypes.links_per_segment, default=None,
                    help="episode: links per segment of the dynamic plants (default the model's)")
     p.set_defaults(func=_run)

@@ -351,8 +351,6 @@ def bench_episode(args) -> int:
 
     quick = getattr(args, "quick", False)
     links = getattr(args, "links", None)      # the dynamic plants' links per segment (None: the default)
-    if links is not None and links < 2:
-        raise MjsoftError(f"must be at least 2, got {links}", key="--links")
     rows = []
     for task_name, plant in (("plane", "length"), ("plane", "kinematic"), ("prototype", "pressure")):
         task = tasks.load_task(task_name).with_plant(plant)

@@ -14,7 +14,6 @@ is reported as unsettled (and still compared).
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 
@@ -283,13 +282,6 @@ def _cmd_validate(args) -> int:
     return 0
 
 
-def _links(text: str) -> int:
-    v = argtypes.positive_int(text)
-    if v < 2:
-        raise argparse.ArgumentTypeError(f"must be at least 2 (a joint sits between two discs), got {text}")
-    return v
-
-
 def add_cli(subparsers) -> None:
     p = subparsers.add_parser("validate", help="compare the MuJoCo rod with the modal kinematics",
                               description=__doc__.split("\n\n")[1])
@@ -298,7 +290,7 @@ def add_cli(subparsers) -> None:
     p.add_argument("--gravity", default="off", choices=("on", "off"))
     p.add_argument("--samples", type=argtypes.positive_int, default=50)
     p.add_argument("--seed", type=argtypes.seed, default=0)
-    p.add_argument("--links", type=_links, default=None, help="links per segment (at least 2)")
+    p.add_argument("--links", type=argtypes.links_per_segment, default=None, help="links per segment (at least 2)")
     p.add_argument("--pressure-map", default="calibrated", choices=("calibrated", "paper"))
     p.add_argument("--json", default=None, metavar="FILE")
     p.add_argument("--plot", default=None, metavar="FILE", help="PNG")
