@@ -22,8 +22,8 @@ def _show(args) -> int:
         "reach_m": float(sum(s.length + s.l_max for s in arm.segments)),
         "pressure_gain_Pa_per_m": arm.pressure_gain.tolist()[::3],
         "pressure_max_Pa": arm.pressure_max,
-        "straight_tip_m": kinematics.tip_transform(arm, straight)[:3, 3].tolist(),
-        "start_tip_m": kinematics.tip_transform(arm, start)[:3, 3].tolist(),
+        "straight_tip_m": kinematics.point_transform(arm, straight)[:3, 3].tolist(),
+        "start_tip_m": kinematics.point_transform(arm, start)[:3, 3].tolist(),
     }
     print(json.dumps(info, indent=2, default=float))
     return 0

@@ -29,7 +29,9 @@ import dataclasses
 
 import numpy as np
 
-MAPS = ("paper", "calibrated")
+from mjsoft.errors import MjsoftError
+
+MAPS = ("paper", "calibrated")     # the names an arm file's actuation.pressure_map and --pressure-map take
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,12 +63,9 @@ class PressureMap:
 
 
 def paper_map(arm) -> PressureMap:
-    """The paper's diagonal map E·A_w/(A·L0) (``kinematics.pressure_from_length``)."""
-    from mjsoft.kinematics import pressure_from_length
-
+    """The paper's diagonal map p_ij = E·A_w/(A·L0)·l_ij (Sec. IV), gain ``arm.pressure_gain``."""
     n = arm.n_chambers
-    K = np.diag(pressure_from_length(arm, np.ones(n)))
-    return PressureMap("paper", K, np.zeros(n))
+    return PressureMap("paper", np.diag(arm.pressure_gain), np.zeros(n))
 
 
 def segment_compliance(arm) -> np.ndarray:
@@ -93,10 +92,21 @@ def calibrated_map(arm) -> PressureMap:
     return PressureMap("calibrated", K, np.zeros(n))
 
 
-def get_map(arm, name: str) -> PressureMap:
-    """``"paper"`` or ``"calibrated"``."""
-    if name == "paper":
-        return paper_map(arm)
-    if name == "calibrated":
-        return calibrated_map(arm)
-    raise ValueError(f"pressure map must be one of {MAPS}, got {name!r}")
+def get_map(arm, which=None) -> PressureMap:
+    """The arm's pressure map: ``which`` is a name of :data:`MAPS`, a map object (any object with
+    ``pressure(q)`` and ``length(p)``, returned as it is) or None for the arm's own
+    (``arm.actuation.pressure_map``).
+
+    Raises:
+        MjsoftError: an unknown name (key ``pressure_map``).
+    """
+    if which is None:
+        which = arm.actuation.pressure_map
+    if hasattr(which, "pressure") and hasattr(which, "length"):
+        return which
+    if which not in _BUILDERS:
+        raise MjsoftError(f"must be one of {', '.join(MAPS)}; got {which!r}", key="pressure_map")
+    return _BUILDERS[which](arm)
+
+
+_BUILDERS = {"paper": paper_map, "calibrated": calibrated_map}

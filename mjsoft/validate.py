@@ -120,9 +120,9 @@ def run_validation(arm, mode: str = "length", gravity: bool = False, samples: in
         elif not ok:
             unsettled += 1
         steady_t.append(t)
-        tip_ref = kinematics.tip_transform(arm, q)[:3, 3]
+        tip_ref = kinematics.point_transform(arm, q)[:3, 3]
         tip_err.append(np.linalg.norm(physics.tip_position() - tip_ref))
-        ref_b, _, _, _ = kinematics.points_and_jacobians(arm, q, body + ends)
+        ref_b, _ = kinematics.points_and_jacobians(arm, q, body + ends)
         got = physics.body_points(body + ends)
         e = np.linalg.norm(got - ref_b, axis=1)
         body_err.append(e[: len(body)].max())
@@ -192,7 +192,7 @@ def _sag(arm, mode, n_links, pressure_map, timestep) -> dict:
         ph.reset()
         ph.set_command(q)
         settle(ph)
-        d = ph.tip_position() - kinematics.tip_transform(arm, q)[:3, 3]
+        d = ph.tip_position() - kinematics.point_transform(arm, q)[:3, 3]
         out[f"{label}_mm"] = float(-d[2] * 1e3)
         out[f"{label}_error_mm"] = float(np.linalg.norm(d) * 1e3)
     return out

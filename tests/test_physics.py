@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from dm_control.rl import control
 
-from mjsoft import kinematics, load_arm
+from mjsoft import MjsoftError, kinematics, load_arm
 from mjsoft.physics import SoftArmPhysics, lengths_from_tendons, tendon_targets
 from mjsoft.pressure_map import calibrated_map, get_map, paper_map, segment_compliance
 from mjsoft.scene import Obstacle, Scene
@@ -46,7 +46,7 @@ def test_kinematic_plant_is_exact_on_planar_bends():
     for q in (np.tile([0.0, 0.03, 0.03], 3), np.tile([0.02, 0.02, 0.02], 3)):
         ph.set_command(q)
         ph.step()
-        assert np.linalg.norm(ph.tip_position() - kinematics.tip_transform(arm, q)[:3, 3]) < 2e-3
+        assert np.linalg.norm(ph.tip_position() - kinematics.point_transform(arm, q)[:3, 3]) < 2e-3
 
 
 def test_tendon_target_inverse():
@@ -191,7 +191,7 @@ def test_pressure_maps():
         arm = load_arm(name)
         paper, cal = paper_map(arm), calibrated_map(arm)
         q = np.random.default_rng(0).uniform(arm.q_min, arm.q_max)
-        np.testing.assert_allclose(paper.pressure(q), kinematics.pressure_from_length(arm, q))
+        np.testing.assert_allclose(paper.pressure(q), arm.pressure_gain * q)
         np.testing.assert_allclose(paper.length(paper.pressure(q)), q)
         np.testing.assert_allclose(cal.length(cal.pressure(q)), q, atol=1e-15)
         C = segment_compliance(arm)
@@ -203,7 +203,7 @@ def test_pressure_maps():
                                    paper.pressure(np.full(arm.n_chambers, 0.01)) / 3)
         assert get_map(arm, "paper").name == "paper"
         assert cal.gain.shape == cal.offset.shape == cal.coupling.shape == (arm.n_chambers,)
-    with pytest.raises(ValueError):
+    with pytest.raises(MjsoftError, match="pressure_map"):
         get_map(arm, "magic")
 
 
@@ -216,6 +216,6 @@ def test_pressure_plant_follows_beam_theory():
     ph.set_command(q)
     assert settle(ph)[0]
     np.testing.assert_allclose(ph.chamber_lengths(), q, atol=0.01 * arm.segments[0].l_max)
-    ref = kinematics.tip_transform(arm, q)[:3, 3]
+    ref = kinematics.point_transform(arm, q)[:3, 3]
     assert np.linalg.norm(ph.tip_position() - ref) < 0.005 * arm.total_length
     assert mujoco.mj_name2id(ph.model.ptr, mujoco.mjtObj.mjOBJ_ACTUATOR, "seg1_spine") >= 0

@@ -192,7 +192,7 @@ class ReactivePolicy:
         pts = [self._tip_point] if k < 0 else [self._tip_point, self.points[k]]
         extra = [i for i, _ in guard_idx if i != k]
         pts += [self.points[i] for i in extra]
-        _, Jp = kinematics.position_jacobians(self.arm, q[self._off:], pts, base_xy)
+        _, Jp = kinematics.points_and_jacobians(self.arm, q[self._off:], pts, base_xy)
         J_t = Jp[0]
         row = {i: 2 + j for j, i in enumerate(extra)}
         row[k] = 1
