@@ -17,9 +17,12 @@ import numpy as np
 from mjsoft import resources
 from mjsoft.config import Table, is_finite, read_toml
 from mjsoft.errors import MjsoftError
+from mjsoft.pressure_map import MAPS
 
 BASES = ("fixed", "planar")
-BASE_RANGE = 1.0           # m, planar-base travel (±) on x and y
+BASE_RANGE = 1.0           # m, default planar-base travel (±) on x and y (the file's base_range)
+MAX_PERIOD = 0.1           # s, longest control period: each frame may step by slew_rate × period, so a long
+                           # period means large pressure steps (and a slow watchdog)
 MAX_SIZE = 10.0            # m, bound on every segment dimension (a continuum arm, not a typo of units)
 SEGMENT_KEYS = ("length", "actuator_radius", "l_min", "l_max", "outer_diameter",
                 "inner_diameter", "chamber_diameter")
@@ -130,10 +133,14 @@ class Material:
 
 @dataclasses.dataclass(frozen=True)
 class Actuation:
-    """How chambers are fed: chambers per pressure channel and the regulators' pressure ceiling."""
+    """How chambers are fed and the rig's settings, read by the pressure plant, the command pipeline
+    and the rig driver alike (models/README.md gives each value's source)."""
 
     chambers_per_actuator: int = 1      # the prototype feeds each chamber *pair* from one regulator
     pressure_max: float | None = None   # Pa, hard ceiling; None: the paper's map at l_max
+    pressure_map: str = "calibrated"    # length -> pressure map, one of pressure_map.MAPS
+    slew_rate: float = 1.0e6            # Pa/s, largest pressure rate a command may ask
+    period: float = 0.02                # s, the rig's control period (50 Hz)
 
     def check(self, source: str | None) -> None:
         if (isinstance(self.chambers_per_actuator, bool) or not isinstance(self.chambers_per_actuator, int)
@@ -142,6 +149,14 @@ class Actuation:
                         f"must be a positive integer, got {self.chambers_per_actuator!r}")
         if self.pressure_max is not None:
             _finite(source, "actuation.pressure_max", self.pressure_max, positive=True)
+        if self.pressure_map not in MAPS:
+            raise _fail(source, "actuation.pressure_map",
+                        f"must be one of {', '.join(MAPS)}; got {self.pressure_map!r}")
+        _finite(source, "actuation.slew_rate", self.slew_rate, positive=True)
+        _finite(source, "actuation.period", self.period, positive=True)
+        if self.period > MAX_PERIOD:
+            raise _fail(source, "actuation.period", f"must not exceed {MAX_PERIOD:g} s (each frame may change the "
+                        f"pressure by slew_rate × period), got {self.period!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,6 +167,7 @@ class Arm:
     segments: tuple[Segment, ...]
     material: Material
     base: str = "fixed"
+    base_range: float = BASE_RANGE      # m, planar-base travel (±) on x and y
     actuation: Actuation = Actuation()
     source: str | None = dataclasses.field(default=None, compare=False)
 
@@ -161,6 +177,9 @@ class Arm:
             raise _fail(src, "name", "must be a non-empty string")
         if self.base not in BASES:
             raise _fail(src, "base", f"must be one of {', '.join(BASES)}; got {self.base!r}")
+        _finite(src, "base_range", self.base_range, positive=True)
+        if self.base_range > MAX_SIZE:
+            raise _fail(src, "base_range", f"must not exceed {MAX_SIZE:g} m, got {self.base_range!r}")
         if not self.segments:
             raise _fail(src, "segments", "an arm needs at least one segment")
         object.__setattr__(self, "segments", tuple(self.segments))
@@ -242,6 +261,13 @@ class Arm:
             return float(self.actuation.pressure_max)
         return float(np.max(self.pressure_gain * np.maximum(self.q_max, 0.0)))
 
+    @property
+    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) of the action, each (n_action,): the base's ±base_range (m, planar base), then
+        q_min, q_max (m). The MJCF ctrlrange, the action spec and the controller's box read this."""
+        b = np.full(2 if self.planar else 0, self.base_range)
+        return np.concatenate([-b, self.q_min]), np.concatenate([b, self.q_max])
+
     def with_base(self, base: str) -> Arm:
         """The same arm on another base ("fixed" | "planar")."""
         return dataclasses.replace(self, base=base)
@@ -253,6 +279,7 @@ def arm_from_dict(data: dict, source: str | None = None) -> Arm:
     name = top.string("name")
     n = top.number("segments", integer=True, positive=True)
     base = top.string("base", "fixed", choices=BASES)
+    base_range = top.number("base_range", BASE_RANGE, positive=True)
     seg_t = top.table("segment", required=True)
     common = {k: seg_t.number(k) for k in SEGMENT_KEYS}
     seg_t.done()
@@ -278,11 +305,15 @@ def arm_from_dict(data: dict, source: str | None = None) -> Arm:
                         poisson_ratio=mat_t.number("poisson_ratio"))
     mat_t.done()
     act_t = top.table("actuation")
+    defaults = Actuation()
     actuation = Actuation(chambers_per_actuator=act_t.number("chambers_per_actuator", 1, integer=True),
-                          pressure_max=act_t.number("pressure_max", None, positive=True))
+                          pressure_max=act_t.number("pressure_max", None, positive=True),
+                          pressure_map=act_t.string("pressure_map", defaults.pressure_map, choices=MAPS),
+                          slew_rate=act_t.number("slew_rate", defaults.slew_rate, positive=True),
+                          period=act_t.number("period", defaults.period, positive=True))
     act_t.done()
     top.done()
-    return Arm(name=name, segments=tuple(segments), material=material, base=base,
+    return Arm(name=name, segments=tuple(segments), material=material, base=base, base_range=base_range,
                actuation=actuation, source=source)
 
 

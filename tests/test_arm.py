@@ -64,6 +64,29 @@ def test_sim3_stands_under_gravity():
     assert Lc > arm.total_length
 
 
+def test_one_parameter_object_for_bounds_and_rig_settings(tmp_path):
+    arm = load_arm(write(tmp_path, GOOD))
+    act = arm.actuation
+    assert (arm.base_range, act.pressure_map, act.slew_rate, act.period) == (1.0, "calibrated", 1.0e6, 0.02)
+    for name in ("sim3", "proto2"):         # the shipped files spell the defaults out
+        shipped = load_arm(name)
+        act = shipped.actuation
+        assert (shipped.base_range, act.pressure_map, act.slew_rate, act.period) == (1.0, "calibrated", 1e6, 0.02)
+    lo, hi = arm.action_bounds
+    np.testing.assert_array_equal(lo, arm.q_min)
+    np.testing.assert_array_equal(hi, arm.q_max)
+    text = GOOD.replace('base = "fixed"', 'base = "planar"\nbase_range = 0.4') + (
+        '[actuation]\npressure_map = "paper"\nslew_rate = 2e5\nperiod = 0.05\n')
+    planar = load_arm(write(tmp_path, text))
+    lo, hi = planar.action_bounds
+    assert lo.shape == hi.shape == (planar.n_action,)
+    np.testing.assert_array_equal(hi[:2], [0.4, 0.4])
+    np.testing.assert_array_equal(lo[:2], [-0.4, -0.4])
+    np.testing.assert_array_equal(hi[2:], planar.q_max)
+    assert (planar.actuation.pressure_map, planar.actuation.slew_rate, planar.actuation.period) == ("paper", 2e5, 0.05)
+    assert planar.with_base("fixed").action_bounds[0].shape == (9,)
+
+
 def test_overrides(tmp_path):
     p = write(tmp_path, GOOD + "[[segment_overrides]]\nindex = 3\nlength = 0.1\nl_max = 0.03\n")
     arm = load_arm(p)
@@ -92,6 +115,14 @@ BAD = [
     (GOOD.replace("length = 0.15", "length = 1e308"), "segment.length", "must not exceed"),
     (GOOD.replace("length = 0.15", "length = " + "9" * 400), "segment.length", "finite"),
     (GOOD.replace("segments = 3", "segments = " + "9" * 400), "segments", ""),
+    (GOOD.replace('base = "fixed"', "base_range = 0.0"), "base_range", "positive"),
+    (GOOD.replace('base = "fixed"', "base_range = 50.0"), "base_range", "must not exceed"),
+    (GOOD + '[actuation]\npressure_map = "linear"\n', "actuation.pressure_map", "one of paper, calibrated"),
+    (GOOD + "[actuation]\nslew_rate = -1.0\n", "actuation.slew_rate", "positive"),
+    (GOOD + "[actuation]\nslew_rate = nan\n", "actuation.slew_rate", "finite"),
+    (GOOD + "[actuation]\nperiod = 0.5\n", "actuation.period", "must not exceed 0.1 s"),
+    (GOOD + "[actuation]\nperiod = 0\n", "actuation.period", "positive"),
+    (GOOD + "[actuation]\nslew = 1.0\n", "actuation.slew", "unknown key"),
 ]
 
 
