@@ -44,14 +44,15 @@ def bench_kinematics(args) -> int:
     def analytic():
         q = qs[state["i"] % 64]
         state["i"] += 1
-        return K.tip_pose_jacobian(arm, q)
+        return K.points_and_jacobians(arm, q, tip, angular=True)
 
     def finite_difference():
         q = qs[state["i"] % 64]
         state["i"] += 1
-        return K.point_transform(arm, q, arm.n_segments, 1.0), K.point_jacobian_fd(arm, q, arm.n_segments, 1.0)
+        return K.point_transform(arm, q), K.point_jacobian_fd(arm, q)
 
-    body = [(arm.n_segments, 1.0)] + K.active_points(arm, 3)
+    tip = [(arm.n_segments, 1.0)]
+    body = tip + K.active_points(arm, 3)
 
     def controller_points():
         q = qs[state["i"] % 64]
@@ -62,8 +63,7 @@ def bench_kinematics(args) -> int:
     t_an = _per_call(analytic, n)
     t_fd = _per_call(finite_difference, max(n // 4, 50))
     t_body = _per_call(controller_points, n)
-    err = max(np.abs(K.point_jacobian(arm, q, arm.n_segments, 1.0)
-                     - K.point_jacobian_fd(arm, q, arm.n_segments, 1.0)).max() for q in qs[:8])
+    err = max(np.abs(K.points_and_jacobians(arm, q, tip)[1][0] - K.point_jacobian_fd(arm, q)).max() for q in qs[:8])
     print(f"mjsoft bench kinematics  arm={arm.name}  (numpy, one core, best of 5)")
     print(f"  tip transform + analytic Jacobian        {t_an * 1e6:8.1f} us/call   (target <= 30 us)")
     print(f"  tip transform + forward-difference J     {t_fd * 1e6:8.1f} us/call")

@@ -174,7 +174,7 @@ def _section_chain(arm, ql: list, base_xy, n: int, derivs: bool):
         if derivs:
             sections.append((_mat3(R, t[12:21]), _mat3(R, t[21:30])))
         _, ox, oy, oz = frame
-        p0, p1, p2 = t[9], t[10], t[11]
+        p0, p1, p2 = t[9], t[10], t[11]   # o + (R p): keep the grouping, the suite's results depend on it
         frame = (_mat3(R, t[0:9]), ox + (R[0] * p0 + R[1] * p1 + R[2] * p2),
                  oy + (R[3] * p0 + R[4] * p1 + R[5] * p2), oz + (R[6] * p0 + R[7] * p1 + R[8] * p2))
         frames.append(frame)

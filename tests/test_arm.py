@@ -182,3 +182,16 @@ def test_cli_subprocess_no_traceback(tmp_path):
     p = write(tmp_path, "name = 1\n")
     res = subprocess.run([sys.executable, "-m", "mjsoft.cli", "arm", str(p)], capture_output=True, text=True)
     assert res.returncode == 2 and "Traceback" not in res.stderr and "'name'" in res.stderr
+
+
+def test_the_arm_names_its_pressure_map(tmp_path):
+    from mjsoft.pressure_map import MAPS, get_map
+
+    assert get_map(load_arm("proto2")).name == "calibrated"
+    paper_arm = load_arm(write(tmp_path, GOOD + '[actuation]\npressure_map = "paper"\n'))
+    m = get_map(paper_arm)
+    assert m.name == "paper" and set(MAPS) == {"paper", "calibrated"}
+    np.testing.assert_allclose(m.gain, paper_arm.pressure_gain)
+    assert get_map(paper_arm, m) is m                      # a map object is used as it is
+    with pytest.raises(MjsoftError, match="'pressure_map'.*one of paper, calibrated"):
+        get_map(paper_arm, "linear")
