@@ -1,4 +1,4 @@
-"""``mjsoft view TASK|RECORD``: a policy running live in MuJoCo's viewer, or a record replayed (:mod:`mjsoft.viewer`)."""
+"""``mjsoft view TASK|RECORD``: a policy live in MuJoCo's viewer, or a record replayed (:mod:`mjsoft.viewer`)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ def _view(args) -> int:
 
     if pathlib.Path(args.target).is_dir():
         out = viewer.view_record(args.target, duration=args.duration, speed=args.speed)
-        print(f"replayed {out['steps']} steps to t = {out['sim_time_s']:.2f} s (record status {out['status']})")
+        print(f"replayed {out['rows']} log rows to t = {out['sim_time_s']:.2f} s (record status {out['status']})")
     else:
         out = viewer.view_task(args.target, args.controller, args.plant, args.seed, duration=args.duration,
                                speed=args.speed)

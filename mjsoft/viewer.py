@@ -196,7 +196,7 @@ def view_record(path, *, duration: float | None = None, max_steps: int | None = 
             these many rows (None: play it all, then hold the window until it is closed).
         speed: logged seconds per wall-clock second.
     Returns:
-        {"steps": rows shown, "sim_time_s": the last shown row's time, "status": the record's status}.
+        {"rows": log rows shown, "sim_time_s": the last shown row's time, "status": the record's status}.
     """
     from mjsoft.record import load_record
 
@@ -229,5 +229,5 @@ def view_record(path, *, duration: float | None = None, max_steps: int | None = 
             shown = i + 1
         if limit is None:
             window.hold(None)
-    return {"steps": shown, "sim_time_s": float(log["time"][shown - 1]) if shown else 0.0,
+    return {"rows": shown, "sim_time_s": float(log["time"][shown - 1]) if shown else 0.0,
             "status": rec.metrics.get("status")}
