@@ -20,7 +20,7 @@ Each environment wraps the dm_control environment of :func:`mjsoft.suite.make_en
 - ``reset(seed=s)`` reseeds the task, so it draws the same scene as ``mjsoft run --seed s``; a
   reset without a seed draws the next scene of that stream;
 - ``terminated`` when the goal is reached and held for the task's settle time, or the physics
-  diverged; ``truncated`` at the task's duration;
+  diverged; ``truncated`` at the task's duration; ``step()`` outside an episode raises (call ``reset()``);
 - ``render_mode="rgb_array"``: ``render()`` returns a (height, width, 3) uint8 frame from a model
   camera (offscreen OpenGL, ``MUJOCO_GL``), the sensed points drawn in green.
 
@@ -146,7 +146,7 @@ class SoftArmEnv(gymnasium.Env):
 
     def step(self, action):
         if self._d0 is None:
-            raise MjsoftError("call reset() before step()", key="step")
+            raise MjsoftError("no episode running (not started, or ended): call reset() first", key="step")
         ts = self.dm_env.step(np.asarray(action, dtype=np.float64))
         task, physics = self.dm_env.task, self.physics
         d = task.goal_distance(physics)
@@ -160,6 +160,8 @@ class SoftArmEnv(gymnasium.Env):
         self._d_prev = d
         terminated = bool(ts.last() and ts.discount == 0.0)
         truncated = bool(ts.last() and not terminated)
+        if ts.last():
+            self._d0 = None     # dm_control would start a new episode on the next step: reset() does that
         return self._observation(ts), reward, terminated, truncated, info
 
     def render(self):

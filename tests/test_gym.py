@@ -115,9 +115,17 @@ def test_bad_arguments_name_the_key(kwargs, key):
         mgym.SoftArmEnv("plane", **kwargs)
 
 
-def test_step_before_reset_is_refused():
+def test_step_outside_an_episode_is_refused():
+    env = mgym.SoftArmEnv("plane", time_limit=0.05)
     with pytest.raises(MjsoftError, match="reset"):
-        mgym.SoftArmEnv("plane").step(np.zeros(9))
+        env.step(np.zeros(9))
+    obs, _ = env.reset(seed=0)
+    ends = [env.step(obs["chamber_lengths"])[2:4] for _ in range(5)]
+    assert ends == [(False, False)] * 4 + [(False, True)]       # the time limit truncates, it does not terminate
+    with pytest.raises(MjsoftError, match="reset"):
+        env.step(obs["chamber_lengths"])
+    env.reset()
+    assert env.step(obs["chamber_lengths"])[2:4] == (False, False)
 
 
 def _green(frame):
