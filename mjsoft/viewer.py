@@ -154,8 +154,11 @@ def view_task(task, controller: str = "mfi", plant: str | None = None, seed: int
         {"steps", "sim_time_s", "goal_distance_m", "reached_time_s", "status"} when the run stops.
     """
     from mjsoft import episode, suite, tasks
+    from mjsoft.argtypes import MAX_SEED
 
     _require_display()
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
+        raise MjsoftError(f"must be an integer in 0 .. 2**31 - 1, got {seed!r}", key="seed")
     task = tasks.load_task(task).with_plant(plant)
     limit = _step_limit(duration, max_steps, task.control_dt)
     policy = episode.make_policy(controller, task)
@@ -212,6 +215,11 @@ def view_record(path, *, duration: float | None = None, max_steps: int | None = 
     dt = float(np.median(np.diff(log["time"]))) if rec.n_steps > 1 else 1.0
     limit = _step_limit(duration, max_steps, dt)
     n = rec.n_steps if limit is None else min(rec.n_steps, limit + 1)
+    bad = np.flatnonzero(~np.isfinite(log["qpos"]).all(axis=1))
+    if bad.size and bad[0] == 0:
+        raise MjsoftError("qpos has non-finite values from the first row: nothing to show",
+                          file=str(rec.path / "log.npz"), key="qpos")
+    n = min(n, int(bad[0])) if bad.size else n   # a diverged run: replayed up to its last finite state
     data = mujoco.MjData(model)
     data.time = float(log["time"][0])   # the window paces the replay from here
     origins = log.get("sensed_from")

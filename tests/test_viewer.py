@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from mjsoft import episode, suite, tasks, view_cli
@@ -64,13 +65,22 @@ def test_view_record_replays_the_logged_rows(display, tmp_path):
     task = tasks.load_task("plane").with_plant("kinematic")
     env = suite.make_environment(task, random=0, time_limit=0.5)
     metrics, path = episode.run_episode(task, "mfi", seed=0, out_dir=tmp_path, env=env)
+    # The same run as if it had diverged at row 10: replayed up to its last finite state.
+    broken = tmp_path / "broken"
+    shutil.copytree(path, broken)
+    with np.load(path / "log.npz") as npz:
+        log = dict(npz)
+    log["qpos"][10:] = np.nan
+    np.savez(broken / "log.npz", **log)
     code = ("import json; from mjsoft.viewer import view_record\n"
-            f"print(json.dumps(view_record({str(path)!r}, max_steps=20, speed=4.0)))")
+            f"print(json.dumps(view_record({str(path)!r}, max_steps=20, speed=4.0)))\n"
+            f"print(json.dumps(view_record({str(broken)!r}, max_steps=20, speed=4.0)))")
     proc, _ = _run(code, display)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert out["rows"] == 21 and out["sim_time_s"] == pytest.approx(0.2)
-    assert out["status"] == metrics["status"]
+    whole, cut = (json.loads(line) for line in proc.stdout.strip().splitlines()[-2:])
+    assert whole["rows"] == 21 and whole["sim_time_s"] == pytest.approx(0.2)
+    assert whole["status"] == metrics["status"]
+    assert cut["rows"] == 10 and cut["sim_time_s"] == pytest.approx(0.09)
 
 
 @needs_xvfb
@@ -114,3 +124,13 @@ def test_no_display_is_a_one_line_error(monkeypatch):
         viewer.view_task("plane", duration=0.1)
     with pytest.raises(MjsoftError, match="DISPLAY"):
         viewer.view_record("no-such-record")
+
+
+def test_bad_seed_and_limits_are_one_line_errors(monkeypatch):
+    from mjsoft import viewer
+
+    monkeypatch.setenv("DISPLAY", ":0")   # checked before any window is opened
+    for kwargs, key in [({"seed": -1}, "seed"), ({"seed": 1.5}, "seed"), ({"duration": -1.0}, "duration"),
+                        ({"max_steps": 2.5}, "max_steps"), ({"controller": "pid"}, "controller")]:
+        with pytest.raises(MjsoftError, match=key):
+            viewer.view_task("plane", **kwargs)
