@@ -347,7 +347,7 @@ def bench_episode(args) -> int:
     """
     import mujoco
 
-    from mjsoft import suite
+    from mjsoft import plants, suite
 
     quick = getattr(args, "quick", False)
     links = getattr(args, "links", None)      # the dynamic plants' links per segment (None: the default)
@@ -355,7 +355,7 @@ def bench_episode(args) -> int:
     for task_name, plant in (("plane", "length"), ("plane", "kinematic"), ("prototype", "pressure")):
         task = tasks.load_task(task_name).with_plant(plant)
         env = suite.make_environment(task, random=0, time_limit=2.0 if quick else 6.0,
-                                     links_per_segment=None if plant == "kinematic" else links)
+                                     links_per_segment=links if plants.get(plant).dynamic else None)
         tape: dict = {"ctrl": []}
 
         def on_step(physics, tape=tape):
@@ -374,7 +374,7 @@ def bench_episode(args) -> int:
         n_phys = m["steps"] * n_sub
         physics = env.physics
         mm = physics.model.ptr
-        if plant == "kinematic":
+        if not physics.plant.dynamic:
             # The kinematic plant's "physics step": write joints, mj_kinematics (no dynamics to replay).
             t1 = time.perf_counter()
             for _ in range(n_phys):

@@ -1,6 +1,6 @@
 """MuJoCo model of a soft continuum arm: a pseudo-rigid-body (PRB) rod built with ``mujoco.MjSpec``.
 
-Layout (../shared/design/mujoco4_notes.md): every segment i of length L0_i is cut into N rigid links of
+Layout: every segment i of length L0_i is cut into N rigid links of
 length ds = L0_i / N. Link k carries *disc* k (k = 1..N), the cross-section at arc length k·ds; disc 0
 of segment i is the last disc of the previous segment (or the base). The joints of link k sit between
 disc k-1 and disc k: a ball joint (bending and torsion) and an axial slide (extension).
@@ -13,7 +13,7 @@ disc k-1 and disc k: a ball joint (bending and torsion) and an axial slide (exte
 * The slide comes first, so its extension e lengthens the parent's side of the joint, and a bent chain
   turns its chords off the arc by about (β/2)·(e − 2c)/(ds + e) (β the joint's bend). The joint
   therefore sits ``c`` = (mid-range extension)/2 nearer the previous disc (ds/2 − c before it, ds/2 + c
-  after it): centred between the discs at mid-range extension (:func:`joint_offset`).
+  after it): centred between the discs at mid-range extension (:func:`mjsoft.rod.joint_offset`).
 * Slide stiffness E·A_w/ds of the hollow tube (A_w the wall area, I its second moment); damping is
   ``DAMPING_TIME`` times the stiffness of each joint. Mass from the density and the wall area less the
   chambers.
@@ -23,62 +23,28 @@ Each chamber is a spatial tendon through sites at radius r on the discs 0..N of 
 tendon over the segment's slides (*axial*) carry the wall's reaction in the pressure plant (see
 :func:`build_spec`).
 
-Naming scheme (1-based segments i, links/discs k, chambers j; everything is read by name):
+Every element is named by :mod:`mjsoft.names` and read by name.
 
-==========================  ===============================================================
-``seg{i}_link{k}``          body and its capsule geom (collides with obstacles and floor only)
-``seg{i}_link{k}_bend``     ball joint (bending, torsion)
-``seg{i}_link{k}_ax``       axial slide along the link axis
-``seg{i}_disc{k}``          site at the disc centre (backbone point at arc length k·ds), k = 0..N
-``seg{i}_disc{k}_ch{j}``    chamber site at radius r on disc k, k = 0..N
-``seg{i}_ch{j}``            chamber tendon, and its actuator (length servo, or pressure push)
-``seg{i}_spine``            tendon through the disc centres; actuator in the pressure plant
-``seg{i}_axial``            fixed tendon = sum of the segment's slides; actuator in the pressure plant
-``base``                    base body (planar base) with slides/actuators ``base_x``, ``base_y``
-``base_geom``               the pedestal (never collides)
-``tip``                     site at the arm tip (last disc)
-``obstacle{k}``             obstacle geoms, 0-based in scene order
-``goal``                    goal site (red; transparent when the scene has no goal)
-``floor``                   floor plane, below the base
-``front``, ``side``, ``top``  cameras
-==========================  ===============================================================
-
-Plants (``plant=``): ``"length"`` puts a position servo on every chamber tendon (ctrl = tendon target
-length, m); ``"pressure"`` pushes every chamber tendon with force p·A (ctrl = p, Pa, A = area of one
-pressure channel) and pulls the spine / pushes the axial tendon with the summed force, so that the end-cap
-load acts as the follower couple and wall tension of the continuous tube instead of a polyline that cuts
-inside the joints (the physics adds a PRB correction of the joint rest shapes, see
-:meth:`mjsoft.physics.SoftArmPhysics._prb_correction`); ``"kinematic"`` compiles the length model and is
-driven by writing joint positions (:mod:`mjsoft.physics`). Chamber actuators have a first-order lag
-``CHAMBER_TAU``. Length or pressure commands in the action units are converted by
-:mod:`mjsoft.physics`, never here.
+The chamber actuators are the plant's (:mod:`mjsoft.plants`): length servos on the chamber tendons, or
+pushes p·A on them with the spine and axial tendons carrying the summed end-cap load (the follower couple
+and wall tension of the continuous tube). The kinematic plant compiles the length model. Commands in the
+action's units are converted by the plants, never here.
 """
 
 from __future__ import annotations
 
 import math
 
-from mjsoft.gl import choose_backend  # noqa: I001 - must precede the first mujoco import
+import numpy as np
 
-choose_backend()
+from mjsoft import names, plants
+from mjsoft._mujoco import mujoco
+from mjsoft.arm import BASE_RANGE
+from mjsoft.names import CAMERAS  # noqa: F401 - the cameras every model has (``_cameras``)
+from mjsoft.rod import joint_offset
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from mjsoft.arm import BASE_RANGE  # noqa: E402
-
-PLANTS = ("kinematic", "length", "pressure")
-DEFAULT_LINKS = 5          # links per segment, dynamic plants. `mjsoft bench model`, sim3 length plant,
-                           # 4/5/6/10 links: p95 tip error 0.81/0.56/0.45/0.32 % at 20/15/15/4.6x real time
-                           # (pressure 21x, proto2 length 49x, pressure 42x at 5): 5 holds both the 1 % and
-                           # the speed targets with margin
-KINEMATIC_LINKS = 10       # kinematic plant: 0.28 % p95 tip error (0.61 % at 5), 300x real time either way
-DEFAULT_TIMESTEP = 0.002   # s, `discrete` integrator (pressure and kinematic plants)
-LENGTH_TIMESTEP = 0.004    # s, length plant: same tip error as 2 ms (0.485 vs 0.485 % p95, sim3, 5 links)
-                           # at half the cost; its stiff servos make `discrete` iterate (2-4x a pressure step)
+PLANTS = tuple(plants.PLANTS)
 DAMPING_TIME = 0.1         # s, joint damping = DAMPING_TIME × stiffness: ~critical for the slowest modes
-KP_RATIO = 1000.0          # length servo gain / chamber stiffness: 300 sags 0.17 mm, 3000 is 1.8x slower
-CHAMBER_TAU = 0.05         # s, first-order lag of every chamber actuator (filling time)
 BASE_MASS = 0.5            # kg
 BASE_KP = 4000.0           # N/m, base slide servos
 OBSTACLE_SOLREF = (-1.0e5, -300.0)   # direct stiffness/damping: light links must not sink in
@@ -96,37 +62,18 @@ _WORLD_BITS = (0, 1)
 
 
 def links_or_default(links_per_segment: int | None, plant: str = "length") -> int:
-    """The link count to use: the given one, else :data:`KINEMATIC_LINKS` for the kinematic plant (its
-    cost hardly depends on it) and :data:`DEFAULT_LINKS` for the dynamic plants."""
+    """The link count to use: the given one, else the plant's default (:attr:`mjsoft.plants.Plant.links`)."""
     if links_per_segment is None:
-        return KINEMATIC_LINKS if plant == "kinematic" else DEFAULT_LINKS
+        return plants.get(plant).links
     n = int(links_per_segment)
     if n < 2:
         raise ValueError(f"links_per_segment must be >= 2, got {links_per_segment}")
     return n
 
 
-def default_timestep(plant: str) -> float:
-    """:data:`LENGTH_TIMESTEP` for the length plant, :data:`DEFAULT_TIMESTEP` otherwise, s."""
-    return LENGTH_TIMESTEP if plant == "length" else DEFAULT_TIMESTEP
-
-
-def joint_offset(seg, n_links: int) -> float:
-    """How far (m) each joint of a segment sits nearer the previous disc: half the mid-range slide."""
-    return 0.5 * seg.l_mid / n_links
-
-
 def floor_height(arm) -> float:
     """Floor plane height, m: below the pedestal so that a standing arm never touches it."""
     return -max(0.02, 1.5 * max(s.outer_diameter for s in arm.segments))
-
-
-def chamber_stiffness(arm) -> np.ndarray:
-    """Axial stiffness of one chamber line of the tube, N/m, per segment (N,): beam theory,
-    a force F at radius r strains it by F/(E A_w) + F r²/(E I)."""
-    E = arm.material.young_modulus
-    return np.array([E / (s.length * (1.0 / s.wall_area + s.actuator_radius**2 / s.second_moment))
-                     for s in arm.segments])
 
 
 def _link_inertia(seg, density: float, n_chambers_phys: int, length: float):
@@ -146,21 +93,19 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
     Args:
         arm: :class:`mjsoft.arm.Arm` (fixed or planar base).
         scene: :class:`mjsoft.scene.Scene` or None (floor only).
-        links_per_segment: N rigid links per segment (default :data:`DEFAULT_LINKS`, or
-            :data:`KINEMATIC_LINKS` for the kinematic plant).
-        plant: "kinematic" | "length" | "pressure" (selects the chamber actuators).
+        links_per_segment: N rigid links per segment (default: the plant's).
+        plant: a name of :data:`mjsoft.plants.PLANTS` (selects the chamber actuators).
         gravity: gravity on (−9.81 m/s² along −z) or off.
-        timestep: s (default :func:`default_timestep` of the plant).
+        timestep: s (default: the plant's).
     Returns:
         An uncompiled ``mujoco.MjSpec``; :func:`build_model` compiles it.
     """
     from mjsoft.scene import Scene
 
-    if plant not in PLANTS:
-        raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
+    plant_cls = plants.get(plant)
     n_links = links_or_default(links_per_segment, plant)
     scene = Scene() if scene is None else scene
-    dt = default_timestep(plant) if timestep is None else float(timestep)
+    dt = plant_cls.timestep if timestep is None else float(timestep)
     total = arm.total_length
     spec = mujoco.MjSpec()
     spec.modelname = f"mjsoft_{arm.name}"
@@ -176,7 +121,7 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
     world = spec.worldbody
     zf = floor_height(arm)
     if scene.floor:
-        world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=(0, 0, zf),
+        world.add_geom(name=names.FLOOR, type=mujoco.mjtGeom.mjGEOM_PLANE, pos=(0, 0, zf),
                        size=(max(1.0, 3 * total), max(1.0, 3 * total), 0.05), material="floor_mat",
                        contype=_WORLD_BITS[0], conaffinity=_WORLD_BITS[1])
     world.add_light(name="key", pos=(0.5 * total, -0.8 * total, 2.5 * total), dir=(-0.2, 0.3, -1.0),
@@ -190,17 +135,17 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
     # Base: the pedestal never collides (an accidental base contact halves the speed).
     r_out = arm.segments[0].outer_diameter / 2
     if arm.planar:
-        parent = world.add_body(name="base", pos=(0, 0, 0))
+        parent = world.add_body(name=names.BASE, pos=(0, 0, 0))
         parent.explicitinertial = True
         parent.mass = BASE_MASS
         parent.ipos = (0, 0, zf / 2)
         parent.inertia = (BASE_MASS * 0.01, BASE_MASS * 0.01, BASE_MASS * 0.01)
-        for axis_name, axis in (("base_x", (1, 0, 0)), ("base_y", (0, 1, 0))):
+        for axis_name, axis in zip(names.BASE_JOINTS, ((1, 0, 0), (0, 1, 0))):
             parent.add_joint(name=axis_name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis,
                              damping=[1.0, 0, 0])
     else:
         parent = world
-    parent.add_geom(name="base_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=(0, 0, zf / 2),
+    parent.add_geom(name=names.BASE_GEOM, type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=(0, 0, zf / 2),
                     size=(2.0 * r_out, abs(zf) / 2, 0), material="base_mat", contype=0, conaffinity=0)
 
     E = arm.material.young_modulus
@@ -215,7 +160,7 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
         _disc_sites(parent, i, 0, seg.actuator_radius, disc_z)
         for k in range(1, n_links + 1):
             pos = (0, 0, disc_z + ds / 2 - c) if k == 1 else (0, 0, ds)
-            body = parent.add_body(name=f"seg{i}_link{k}", pos=pos)
+            body = parent.add_body(name=names.link(i, k), pos=pos)
             # Mass and inertia of the tube between this link's two joints (half links at the tip).
             last = k == n_links
             # Body k spans its joint to the next joint: ds, or up to the next segment's first joint.
@@ -230,34 +175,35 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
             body.mass = m
             body.ipos = (0, 0, (ds / 2 + c + ahead) / 2)
             body.inertia = inertia
-            slide = dict(name=f"seg{i}_link{k}_ax", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(0, 0, 1),
+            slide = dict(name=names.slide(i, k), type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(0, 0, 1),
                          stiffness=[k_axial, 0, 0], damping=[DAMPING_TIME * k_axial, 0, 0])
-            ball = dict(name=f"seg{i}_link{k}_bend", type=mujoco.mjtJoint.mjJNT_BALL,
+            ball = dict(name=names.bend(i, k), type=mujoco.mjtJoint.mjJNT_BALL,
                         stiffness=[k_bend, 0, 0], damping=[DAMPING_TIME * k_bend, 0, 0])
             body.add_joint(**slide)
             body.add_joint(**ball)
             end = ds / 2 + c + ahead
-            body.add_geom(name=f"seg{i}_link{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            body.add_geom(name=names.link(i, k), type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                           fromto=(0, 0, 0, 0, 0, max(end, 1e-4)), size=(seg.outer_diameter / 2, 0, 0),
                           material="arm_mat", contype=_ARM_BITS[0], conaffinity=_ARM_BITS[1],
                           group=0)
             _disc_sites(body, i, k, seg.actuator_radius, ds / 2 + c)
             parent = body
         disc_z = ds / 2 + c
-        for j in range(1, 4):
-            t = spec.add_tendon(name=f"seg{i}_ch{j}", width=0.15 * seg.chamber_diameter,
+        for j in names.CHAMBERS:
+            t = spec.add_tendon(name=names.chamber(i, j), width=0.15 * seg.chamber_diameter,
                                 rgba=CHAMBER_RGBA[j - 1])
             for k in range(n_links + 1):
-                t.wrap_site(f"seg{i}_disc{k}_ch{j}")
-        t = spec.add_tendon(name=f"seg{i}_spine", width=1e-4, rgba=(1, 1, 1, 0))
+                t.wrap_site(names.chamber_site(i, k, j))
+        t = spec.add_tendon(name=names.spine(i), width=1e-4, rgba=(1, 1, 1, 0))
         for k in range(n_links + 1):
-            t.wrap_site(f"seg{i}_disc{k}")
-        t = spec.add_tendon(name=f"seg{i}_axial")
+            t.wrap_site(names.disc(i, k))
+        t = spec.add_tendon(name=names.axial(i))
         for k in range(1, n_links + 1):
-            t.wrap_joint(f"seg{i}_link{k}_ax", 1.0)
-    parent.add_site(name="tip", pos=(0, 0, disc_z), size=(0.004, 0, 0), rgba=(1, 1, 1, 0.6))
+            t.wrap_joint(names.slide(i, k), 1.0)
+    parent.add_site(name=names.TIP, pos=(0, 0, disc_z), size=(0.004, 0, 0), rgba=(1, 1, 1, 0.6))
 
-    _actuators(spec, arm, plant)
+    _base_actuators(spec, arm)
+    plant_cls.add_actuators(spec, arm)
     _scene_objects(spec, scene, total)
     return spec
 
@@ -270,47 +216,19 @@ def build_model(arm, scene=None, *, links_per_segment: int | None = None, plant:
 
 
 def _disc_sites(body, i: int, k: int, r: float, z: float) -> None:
-    body.add_site(name=f"seg{i}_disc{k}", pos=(0, 0, z), size=(0.001, 0, 0), rgba=(1, 1, 1, 0), group=4)
+    body.add_site(name=names.disc(i, k), pos=(0, 0, z), size=(0.001, 0, 0), rgba=(1, 1, 1, 0), group=4)
     for j, psi in enumerate(PSI, start=1):
-        body.add_site(name=f"seg{i}_disc{k}_ch{j}", pos=(r * math.cos(psi), r * math.sin(psi), z),
+        body.add_site(name=names.chamber_site(i, k, j), pos=(r * math.cos(psi), r * math.sin(psi), z),
                       size=(0.0012, 0, 0), rgba=CHAMBER_RGBA[j - 1], group=4)
 
 
-def _actuators(spec, arm, plant: str) -> None:
+def _base_actuators(spec, arm) -> None:
+    """Position servos on the planar base's slides (the first actuators, before the plant's)."""
     if arm.planar:
-        for name in ("base_x", "base_y"):
+        for name in names.BASE_JOINTS:
             a = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
                                   ctrlrange=(-BASE_RANGE, BASE_RANGE))
             a.set_to_position(kp=BASE_KP, dampratio=1.0)
-    k_ch = chamber_stiffness(arm)
-    areas = arm.actuator_area
-    pmax = arm.pressure_max
-    for i, seg in enumerate(arm.segments, start=1):
-        for j in range(1, 4):
-            name = f"seg{i}_ch{j}"
-            a = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_TENDON)
-            if plant == "pressure":
-                a.gainprm[0] = areas[i - 1]
-                a.ctrlrange = (0.0, pmax)
-            else:
-                a.set_to_position(kp=KP_RATIO * k_ch[i - 1], dampratio=1.0)
-                a.ctrlrange = (0.5 * (seg.length + seg.l_min), seg.length + seg.l_max)
-                # No force limit: a saturated stiff servo loses the integrator's implicit treatment and
-                # chatters (measured on proto2). An ideal length chamber pushes through an obstacle
-                # (sim3 step into a wall: ~15 mm); the pressure plant is force-limited by nature.
-            _chamber_lag(a)
-        if plant == "pressure":
-            for name, sign in ((f"seg{i}_spine", -1.0), (f"seg{i}_axial", 1.0)):
-                a = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_TENDON)
-                a.gainprm[0] = sign * areas[i - 1]
-                a.ctrlrange = (0.0, 3.0 * pmax)
-                _chamber_lag(a)
-
-
-def _chamber_lag(actuator) -> None:
-    """First-order lag ctrl -> act (chamber filling): a step command must not hit the rod at once."""
-    actuator.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
-    actuator.dynprm[0] = CHAMBER_TAU
 
 
 def _scene_objects(spec, scene, total: float) -> None:
@@ -318,7 +236,7 @@ def _scene_objects(spec, scene, total: float) -> None:
               "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER}
     for k, ob in enumerate(scene.obstacles):
         size = list(ob.size) + [0.0] * (3 - len(ob.size))
-        g = spec.worldbody.add_geom(name=f"obstacle{k}", type=shapes[ob.shape], pos=ob.position,
+        g = spec.worldbody.add_geom(name=names.obstacle(k), type=shapes[ob.shape], pos=ob.position,
                                     size=size, material="obstacle_mat", contype=_WORLD_BITS[0],
                                     conaffinity=_WORLD_BITS[1], solref=OBSTACLE_SOLREF,
                                     solimp=OBSTACLE_SOLIMP)
@@ -327,17 +245,14 @@ def _scene_objects(spec, scene, total: float) -> None:
         g.alt.euler = np.degrees(ob.euler) if spec.compiler.degree else ob.euler
     # Distance probe for mjsoft.sensing: a tiny invisible sphere that never collides; the sensor moves
     # its world pose to each query point and calls mj_geomDistance against every obstacle.
-    spec.worldbody.add_geom(name="probe", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=(0, 0, -1.0),
+    spec.worldbody.add_geom(name=names.PROBE, type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=(0, 0, -1.0),
                             size=(1e-4, 0, 0), contype=0, conaffinity=0, group=5, rgba=(0, 0, 0, 0))
     if scene.goal is not None:
         pos, rgba = scene.goal, GOAL_RGBA
     else:
         pos, rgba = (0.0, 0.0, total), (1, 0, 0, 0)
-    spec.worldbody.add_site(name="goal", pos=pos, size=(max(scene.goal_tolerance, 0.004), 0, 0),
+    spec.worldbody.add_site(name=names.GOAL, pos=pos, size=(max(scene.goal_tolerance, 0.004), 0, 0),
                             rgba=rgba)
-
-
-CAMERAS = ("front", "side", "top", "oblique")   # the cameras every model has (``_cameras``)
 
 
 def _cameras(world, total: float) -> None:

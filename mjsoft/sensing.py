@@ -1,4 +1,6 @@
-"""Reactive sensing: the closest obstacle point to the tip and to each active point, within a cutoff.
+"""Geometry queries against the obstacles: the reactive sensor, the arm's clearance and its contacts.
+
+Reactive sensing: the closest obstacle point to the tip and to each active point, within a cutoff.
 
 This is all the navigation policy ever learns about obstacles (paper Sec. V: the manipulator only
 detects an obstacle closer than r_l2). Distances come from ``mujoco.mj_geomDistance`` between a
@@ -9,21 +11,23 @@ world poses — no extra kinematics pass per query.
 ``margin`` inflates every obstacle by a fixed distance (the closest point of the inflated convex
 obstacle is the true one moved ``margin`` toward the query point). The backbone points sit an arm
 radius inside the surface, and three active points per segment are centimetres apart, so the
-policy needs a buffer (../shared/design/mfi_notes.md, item 15).
+policy needs a buffer.
+
+:class:`ArmObstacles` measures the arm itself against the obstacles (episode metrics): the smallest
+link-to-obstacle distance and the number of link-obstacle contacts.
 """
 
 from __future__ import annotations
 
 import math
 
-from mjsoft.gl import choose_backend  # noqa: I001 - must precede the first mujoco import
+import numpy as np
 
-choose_backend()
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+from mjsoft import names
+from mjsoft._mujoco import mujoco
 
 INSIDE_DISTANCE = 1e-6   # m, where an obstacle is reported to a query point inside its inflated surface
+DISTMAX = 1.0            # m, search radius of mj_geomDistance in ArmObstacles.min_clearance()
 
 
 class BoxBounds:
@@ -60,7 +64,7 @@ class ClosestPointSensor:
     """
 
     def __init__(self, model: mujoco.MjModel, obstacle_ids, cutoff: float, margin: float = 0.0):
-        self.probe = model.geom("probe").id
+        self.probe = model.geom(names.PROBE).id
         self.probe_radius = float(model.geom_size[self.probe, 0])
         self.obstacles = [int(i) for i in obstacle_ids]
         self.cutoff = float(cutoff)
@@ -122,3 +126,47 @@ class ClosestPointSensor:
         xpos[:] = saved
         valid = np.isfinite(dist)
         return closest, valid.astype(float), dist
+
+
+class ArmObstacles:
+    """Distances and contacts between the arm's link geoms and the obstacle geoms.
+
+    Args:
+        model: the compiled MjModel.  links, obstacles: geom ids. Both queries need the geoms' world
+            poses (mj_kinematics) of the data they are given.
+    """
+
+    def __init__(self, model: mujoco.MjModel, links, obstacles):
+        self.links = np.asarray(links, dtype=int).reshape(-1)
+        self.obstacles = np.asarray(obstacles, dtype=int).reshape(-1)
+        self._link_set, self._obstacle_set = set(self.links.tolist()), set(self.obstacles.tolist())
+        self._bounds = BoxBounds(model, self.obstacles)
+        self._link_rbound = model.geom_rbound[self.links][:, None].copy()
+        self._fromto = np.zeros(6)
+
+    def contacts(self, data: mujoco.MjData) -> int:
+        """Number of arm–obstacle contacts in the current configuration (runs mj_collision)."""
+        if not len(self.obstacles):
+            return 0
+        mujoco.mj_collision(data.model, data)
+        links, obst = self._link_set, self._obstacle_set
+        return int(sum((a in links and b in obst) or (b in links and a in obst)
+                       for a, b in zip(data.contact.geom1.tolist(), data.contact.geom2.tolist())))
+
+    def min_clearance(self, data: mujoco.MjData) -> float:
+        """Smallest signed distance between any arm link and any obstacle, m (inf without obstacles)."""
+        if not len(self.obstacles):
+            return math.inf
+        # Pairs in the order of a lower bound (link bounding sphere to obstacle bounding box); stop once
+        # the bound passes the best distance found: the exact minimum at a few mj_geomDistance calls.
+        lower = self._bounds(data, data.geom_xpos[self.links]) - self._link_rbound
+        order = np.argsort(lower, axis=None).tolist()
+        flat = lower.ravel().tolist()
+        n_obs = len(self.obstacles)
+        best = math.inf
+        for idx in order:
+            if flat[idx] >= best:
+                break
+            g, o = self.links[idx // n_obs], self.obstacles[idx % n_obs]
+            best = min(best, mujoco.mj_geomDistance(data.model, data, int(g), int(o), DISTMAX, self._fromto))
+        return best

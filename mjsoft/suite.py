@@ -156,7 +156,7 @@ def make_environment(task: tasks.Task, random=None, plant: str | None = None, ti
     task = task.with_plant(plant)
     physics = SoftArmPhysics.build(task.arm, task.scene, plant=task.plant, links_per_segment=links_per_segment,
                                    gravity=gravity)
-    if task.plant == "kinematic":
+    if not physics.plant.dynamic:
         n_sub = 1                                      # one geometric update per control step
     else:
         # A whole number of physics steps per control period, none longer than the plant's default.

@@ -13,13 +13,13 @@ import pathlib
 
 import numpy as np
 
-from mjsoft import resources
+from mjsoft import plants, resources
 from mjsoft.arm import BASE_RANGE, BASES, Arm, load_arm
 from mjsoft.config import Table, read_toml
 from mjsoft.errors import MjsoftError
 from mjsoft.scene import SHAPES, SIZE_LEN, Obstacle, Scene
 
-PLANTS = ("kinematic", "length", "pressure")
+PLANTS = tuple(plants.PLANTS)
 CONTROLLERS = ("mfi", "apf")
 MIN_CONTROL_DT = 0.001   # s: the physics runs whole steps of at most the plant's timestep per control period
 # Controller parameters that configure the environment's sensor (suite.Navigate), not only a policy.

@@ -59,7 +59,7 @@ def settle(physics, t_max: float = T_MAX) -> tuple[bool, float]:
 
 
 def _max_bend(arm, q) -> float:
-    from mjsoft.physics import segment_curvatures
+    from mjsoft.rod import segment_curvatures
 
     u, v, _ = segment_curvatures(arm, q)
     return float(np.max(np.hypot(u, v)))
@@ -319,6 +319,7 @@ def bench_model(args) -> int:
     One core (the caller's process); a new random command every 20 ms of simulated time.
     ``args.quick`` shortens the timing and the validation.
     """
+    from mjsoft import plants
     from mjsoft.model import links_or_default
 
     quick = bool(getattr(args, "quick", False))
@@ -331,7 +332,7 @@ def bench_model(args) -> int:
           f"{'tip p95 mm':>10s} {'tip p95 %':>9s}  target")
     for name, target in (("sim3", 10.0), ("proto2", 30.0)):
         arm = load_arm(name)
-        for plant in ("kinematic", "length", "pressure"):
+        for plant in plants.PLANTS:
             default = links_or_default(None, plant)
             for n in ((default,) if quick else sorted({4, 5, 6, 10, default})):
                 ph = _clear_physics(arm, plant, n, False, "calibrated", None)
@@ -339,7 +340,7 @@ def bench_model(args) -> int:
                 rt = sps * ph.model.opt.timestep
                 v = run_validation(arm, mode=plant, gravity=False, samples=samples, seed=1,
                                    links_per_segment=n, physics=ph)
-                tgt = 200.0 if plant == "kinematic" else target
+                tgt = target if plants.PLANTS[plant].dynamic else 200.0
                 mark = "*" if n == default else " "
                 print(f"{name:7s} {plant:10s} {n:4d}{mark} {ph.model.nv:4d} {ph.model.opt.timestep * 1e3:6.1f} "
                       f"{sps:9.0f} {rt:7.1f} {v['tip_error_mm']['p95']:10.3f} "

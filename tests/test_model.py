@@ -6,9 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjsoft import available_arms, load_arm
-from mjsoft.model import DEFAULT_LINKS, PLANTS, build_model, build_spec
+from mjsoft import available_arms, load_arm, names
+from mjsoft.model import build_model, build_spec
 from mjsoft.physics import SoftArmPhysics
+from mjsoft.plants import PLANTS, LengthPlant
 from mjsoft.scene import Obstacle, Scene
 
 ARMS = available_arms()
@@ -40,44 +41,52 @@ def test_steps_one_second_without_warnings(name, plant, base):
     assert np.isfinite(ph.data.qpos).all() and np.isfinite(ph.tip_position()).all()
 
 
+def test_the_naming_scheme_is_the_documented_one():
+    """Records, renders and user code read these names: the scheme is part of the interface."""
+    assert [names.link(2, 3), names.bend(2, 3), names.slide(2, 3), names.disc(1, 0), names.chamber_site(3, 4, 2),
+            names.chamber(1, 3), names.spine(2), names.axial(2), names.obstacle(0)] == [
+        "seg2_link3", "seg2_link3_bend", "seg2_link3_ax", "seg1_disc0", "seg3_disc4_ch2", "seg1_ch3", "seg2_spine",
+        "seg2_axial", "obstacle0"]
+
+
 @pytest.mark.parametrize("name", ARMS)
 def test_names_follow_the_scheme(name):
     arm = load_arm(name).with_base("planar")
     scene = _scene(arm)
     m = build_model(arm, scene, plant="pressure")
-    n = DEFAULT_LINKS
+    n = LengthPlant.links
     for i in range(1, arm.n_segments + 1):
         for k in range(1, n + 1):
-            m.body(f"seg{i}_link{k}")
-            m.geom(f"seg{i}_link{k}")
-            m.joint(f"seg{i}_link{k}_bend")
-            m.joint(f"seg{i}_link{k}_ax")
+            m.body(names.link(i, k))
+            m.geom(names.link(i, k))
+            m.joint(names.bend(i, k))
+            m.joint(names.slide(i, k))
         for k in range(0, n + 1):
-            m.site(f"seg{i}_disc{k}")
-            for j in (1, 2, 3):
-                m.site(f"seg{i}_disc{k}_ch{j}")
-        for j in (1, 2, 3):
-            m.tendon(f"seg{i}_ch{j}")
-            m.actuator(f"seg{i}_ch{j}")
-        m.tendon(f"seg{i}_spine")
-        m.tendon(f"seg{i}_axial")
-    for name_ in ("base_x", "base_y"):
+            m.site(names.disc(i, k))
+            for j in names.CHAMBERS:
+                m.site(names.chamber_site(i, k, j))
+        for j in names.CHAMBERS:
+            m.tendon(names.chamber(i, j))
+            m.actuator(names.chamber(i, j))
+        m.tendon(names.spine(i))
+        m.tendon(names.axial(i))
+    for name_ in names.BASE_JOINTS:
         m.joint(name_)
         m.actuator(name_)
-    m.site("tip")
-    m.site("goal")
-    m.geom("floor")
-    m.geom("base_geom")
+    m.site(names.TIP)
+    m.site(names.GOAL)
+    m.geom(names.FLOOR)
+    m.geom(names.BASE_GEOM)
     for k in range(len(scene.obstacles)):
-        m.geom(f"obstacle{k}")
-    for cam in ("front", "side", "top"):
+        m.geom(names.obstacle(k))
+    for cam in names.CAMERAS:
         m.camera(cam)
     # Every element of these kinds carries a name (the world body aside).
     for kind, count in (("body", m.nbody), ("joint", m.njnt), ("geom", m.ngeom), ("site", m.nsite),
                         ("tendon", m.ntendon), ("actuator", m.nu), ("camera", m.ncam)):
-        names = [getattr(m, kind)(i).name for i in range(1 if kind == "body" else 0, count)]
-        assert all(names), kind
-        assert len(set(names)) == len(names), kind
+        given = [getattr(m, kind)(i).name for i in range(1 if kind == "body" else 0, count)]
+        assert all(given), kind
+        assert len(set(given)) == len(given), kind
     assert m.vis.global_.offwidth >= 1280 and m.vis.global_.offheight >= 720
 
 
@@ -88,17 +97,17 @@ def test_chamber_sites_at_0_120_240_on_radius_r():
     mujoco.mj_kinematics(m, d)
     r = arm.segments[0].actuator_radius
     for j, ang in zip((1, 2, 3), (0.0, 120.0, 240.0)):
-        p = d.site(f"seg1_disc2_ch{j}").xpos - d.site("seg1_disc2").xpos
+        p = d.site(names.chamber_site(1, 2, j)).xpos - d.site(names.disc(1, 2)).xpos
         np.testing.assert_allclose(p[:2], r * np.array([np.cos(np.radians(ang)), np.sin(np.radians(ang))]),
                                    atol=1e-12)
     np.testing.assert_allclose(d.site("tip").xpos, [0, 0, arm.total_length], atol=1e-12)
-    np.testing.assert_allclose(m.tendon_length0[m.tendon("seg2_ch3").id], arm.segments[1].length, rtol=1e-12)
+    np.testing.assert_allclose(m.tendon_length0[m.tendon(names.chamber(2, 3)).id], arm.segments[1].length, rtol=1e-12)
 
 
 def test_collision_filter_obstacles_touch_links_only():
     arm = load_arm("proto2")
     m = build_model(arm, _scene(arm))
-    links = {m.geom(f"seg{i}_link{k}").id for i in (1, 2) for k in range(1, DEFAULT_LINKS + 1)}
+    links = {m.geom(names.link(i, k)).id for i in (1, 2) for k in range(1, LengthPlant.links + 1)}
 
     def collides(a, b):
         return bool(m.geom_contype[a] & m.geom_conaffinity[b]) or bool(m.geom_contype[b] & m.geom_conaffinity[a])
@@ -138,8 +147,8 @@ def test_mass_from_density_and_tube_area():
     seg = arm.segments[0]
     area = seg.wall_area - 3 * arm.actuation.chambers_per_actuator * seg.chamber_area
     # The first half link of segment 1 belongs to the (massless, fixed) world.
-    expected = arm.material.density * area * (arm.total_length - 0.5 * seg.length / DEFAULT_LINKS
-                                              + 0.5 * seg.l_mid / DEFAULT_LINKS)
+    expected = arm.material.density * area * (arm.total_length - 0.5 * seg.length / LengthPlant.links
+                                              + 0.5 * seg.l_mid / LengthPlant.links)
     assert m.body_mass[1:].sum() == pytest.approx(expected, rel=1e-9)
 
 
@@ -147,7 +156,7 @@ def test_straight_sim3_stands_under_gravity():
     """0.45 m at E = 5 MPa must stand: a tiny nudge decays instead of toppling."""
     arm = load_arm("sim3")
     ph = SoftArmPhysics.build(arm, plant="pressure", gravity=True)
-    ph.data.qvel[ph.model.jnt_dofadr[ph.model.joint("seg1_link1_bend").id]] = 0.2
+    ph.data.qvel[ph.model.jnt_dofadr[ph.model.joint(names.bend(1, 1)).id]] = 0.2
     ph.step(int(2.0 / ph.timestep()))
     assert ph.status == "ok"
     assert ph.tip_position()[2] > 0.99 * arm.total_length

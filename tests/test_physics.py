@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from dm_control.rl import control
 
-from mjsoft import kinematics, load_arm
-from mjsoft.physics import SoftArmPhysics, lengths_from_tendons, tendon_targets
+from mjsoft import kinematics, load_arm, names
+from mjsoft.physics import SoftArmPhysics
 from mjsoft.pressure_map import calibrated_map, get_map, paper_map, segment_compliance
 from mjsoft.scene import Obstacle, Scene
 from mjsoft.validate import settle
@@ -47,13 +47,6 @@ def test_kinematic_plant_is_exact_on_planar_bends():
         ph.set_command(q)
         ph.step()
         assert np.linalg.norm(ph.tip_position() - kinematics.tip_transform(arm, q)[:3, 3]) < 2e-3
-
-
-def test_tendon_target_inverse():
-    arm = load_arm("sim3")
-    q = np.random.default_rng(0).uniform(arm.q_min, arm.q_max)
-    for n in (3, 5, 10):
-        np.testing.assert_allclose(lengths_from_tendons(arm, tendon_targets(arm, q, n), n), q, atol=1e-12)
 
 
 def test_reset_to_and_readouts(sim3_kinematic):
@@ -115,8 +108,8 @@ def test_contacts_and_clearance_in_kinematic_mode():
     ph.step()
     assert ph.arm_obstacle_contacts() >= 1            # the sphere sits on the straight backbone
     assert ph.min_clearance() < 0
-    np.testing.assert_array_equal(ph.obstacle_geom_ids(), [ph.model.name2id("obstacle0", "geom"),
-                                                           ph.model.name2id("obstacle1", "geom")])
+    np.testing.assert_array_equal(ph.obstacle_geom_ids(), [ph.model.name2id(names.obstacle(k), "geom")
+                                                           for k in (0, 1)])
     clear = SoftArmPhysics.build(arm, Scene(obstacles=scene.obstacles[1:]), plant="kinematic")
     clear.step()
     assert clear.arm_obstacle_contacts() == 0
@@ -181,7 +174,7 @@ def test_works_inside_a_dm_control_environment():
     assert np.isfinite(ts.observation["tip"]).all()
     assert ts.observation["tip"][0] > 0.005            # chambers 2 and 3 long: bends toward +x
     twin = ph.copy()
-    assert twin.plant == "pressure" and twin.status == "ok"
+    assert twin.plant.name == "pressure" and twin.status == "ok"
     np.testing.assert_allclose(twin.tip_position(), ph.tip_position())
     np.testing.assert_allclose(twin.command(), ph.command())
 
@@ -218,4 +211,4 @@ def test_pressure_plant_follows_beam_theory():
     np.testing.assert_allclose(ph.chamber_lengths(), q, atol=0.01 * arm.segments[0].l_max)
     ref = kinematics.tip_transform(arm, q)[:3, 3]
     assert np.linalg.norm(ph.tip_position() - ref) < 0.005 * arm.total_length
-    assert mujoco.mj_name2id(ph.model.ptr, mujoco.mjtObj.mjOBJ_ACTUATOR, "seg1_spine") >= 0
+    assert mujoco.mj_name2id(ph.model.ptr, mujoco.mjtObj.mjOBJ_ACTUATOR, names.spine(1)) >= 0

@@ -5,6 +5,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from mjsoft import names
 from mjsoft.arm import load_arm
 from mjsoft.physics import SoftArmPhysics
 from mjsoft.scene import Obstacle, Scene
@@ -105,7 +106,7 @@ def test_tendon_polylines_are_mujoco_tendon_lengths(plant):
     ph.step(3)
     got = ph.chamber_tendon_lengths()
     mujoco.mj_forward(ph.model.ptr, ph.data.ptr)
-    ids = [ph.model.name2id(f"seg{i}_ch{j}", "tendon") for i in range(1, 4) for j in (1, 2, 3)]
+    ids = [ph.model.name2id(names.chamber(i, j), "tendon") for i in range(1, 4) for j in names.CHAMBERS]
     np.testing.assert_allclose(got, ph.data.ten_length[ids], rtol=0, atol=1e-12)
 
 
@@ -119,8 +120,8 @@ def test_vectorised_backbone_points_are_the_hermite_curve(bent_physics):
         x = xi * n
         k = min(int(x), n - 1)
         t = x - k
-        a = ph.model.name2id(f"seg{int(section)}_disc{k}", "site")
-        b = ph.model.name2id(f"seg{int(section)}_disc{k + 1}", "site")
+        a = ph.model.name2id(names.disc(int(section), k), "site")
+        b = ph.model.name2id(names.disc(int(section), k + 1), "site")
         p0, p1 = d.site_xpos[a], d.site_xpos[b]
         t0, t1 = d.site_xmat[a].reshape(3, 3)[:, 2], d.site_xmat[b].reshape(3, 3)[:, 2]
         c = np.linalg.norm(p1 - p0)

@@ -1,0 +1,146 @@
+"""Geometry of the pseudo-rigid-body rod against the modal kinematics. numpy only.
+
+The PRB rod (:mod:`mjsoft.model`) cuts segment i into N rigid links joined by a ball joint and an axial
+slide. This module maps chamber length changes q (m, (3N,)) to the rod's joint values, to the lengths of
+its chamber tendons (polylines through the disc sites) and back, and gives the rest shapes of the PRB
+correction of the pressure plant. Everything here is a pure function of the arm's parameters.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_SQRT3 = math.sqrt(3.0)
+
+
+def curvature(l1, l2, l3, r):
+    """Curvature coordinates (u, v) of a section (rad per section) from its chamber length changes.
+
+    Eq. (3) of the paper: u = (l2 + l3 − 2 l1)/(3 r), v = (l3 − l2)/(√3 r); floats or arrays alike.
+    """
+    return (l2 + l3 - 2.0 * l1) / (3.0 * r), (l3 - l2) / (_SQRT3 * r)
+
+
+def segment_curvatures(arm, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-segment curvature coordinates (u, v) (rad) and arc length s (m) of q (3N,), each (N,)."""
+    ql = np.asarray(q, dtype=float).reshape(arm.n_segments, 3)
+    u, v = curvature(ql[:, 0], ql[:, 1], ql[:, 2], arm.r)
+    return u, v, arm.L0 + ql.mean(axis=1)
+
+
+def _sinc(x):
+    """sin(x)/x, exact at 0."""
+    return np.sinc(np.asarray(x) / np.pi)
+
+
+def _sinc_f(x: float) -> float:
+    """sin(x)/x for a float, exact at 0."""
+    return math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
+
+
+def _per_segment(arm, values):
+    """(L0, r, (a, b, c)) of each segment: its constants and its three entries of ``values`` (3N,)."""
+    vl = np.asarray(values, dtype=float).tolist()
+    L0s, rs = arm.kinematic_constants
+    return [(L0s[i], rs[i], vl[3 * i:3 * i + 3]) for i in range(arm.n_segments)]
+
+
+def tendon_targets(arm, q, n_links: int) -> np.ndarray:
+    """Polyline length of each chamber tendon when segment i is the modal arc of q, m, (3N,).
+
+    A perfect arc of chamber length L0 + l measures (L0 + l)·sinc(φ/2N) through N + 1 discs (chords of
+    the arc; φ the segment's bending angle).
+    """
+    out = []
+    for L0, r, (l1, l2, l3) in _per_segment(arm, q):
+        c = _sinc_f(math.hypot(*curvature(l1, l2, l3, r)) / (2 * n_links))
+        out += [(L0 + l1) * c, (L0 + l2) * c, (L0 + l3) * c]
+    return np.array(out)
+
+
+def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
+    """Inverse of :func:`tendon_targets`: chamber length changes (3N,) from measured tendon lengths."""
+    out = []
+    for L0, r, (t1, t2, t3) in _per_segment(arm, lengths):
+        phi_p = math.hypot(*curvature(t1, t2, t3, r))   # = phi·sinc(phi/2N); a few fixed-point steps solve for phi
+        phi = phi_p
+        for _ in range(6):
+            phi = phi_p / _sinc_f(phi / (2 * n_links))
+        c = _sinc_f(phi / (2 * n_links))
+        out += [t1 / c - L0, t2 / c - L0, t3 / c - L0]
+    return np.array(out)
+
+
+def joint_offset(seg, n_links: int) -> float:
+    """How far (m) each joint of a segment sits nearer the previous disc: half the mid-range slide."""
+    return 0.5 * seg.l_mid / n_links
+
+
+class Geometry:
+    """Per-segment constants of the kinematic map, computed once (arrays (n_segments,))."""
+
+    def __init__(self, arm, n_links: int):
+        self.n = n_links
+        self.r = arm.r
+        self.L0 = arm.L0
+        self.c = np.array([joint_offset(seg, n_links) for seg in arm.segments])
+        self.half = self.L0 / (2 * n_links)
+        self.b = self.half + self.c
+
+
+def joint_configuration(arm, q, n_links: int, geometry: Geometry | None = None):
+    """PRB joint values that lay the rod's discs on the modal arcs of q.
+
+    Every ball joint of segment i turns by the arc's zero-twist rotation over ds,
+    exp(hat((−v, u, 0)/N)); the slide makes the disc spacing the arc's chord (s/N)·sinc(β/2), β = φ/N.
+    Returns (quat (n_segments, 4) as w, x, y, z; e (n_segments,), m).
+    """
+    g = Geometry(arm, n_links) if geometry is None else geometry
+    ql = np.asarray(q, dtype=float).reshape(-1, 3)
+    u, v = curvature(ql[:, 0], ql[:, 1], ql[:, 2], g.r)
+    un, vn = u / g.n, v / g.n
+    s = g.L0 + ql.mean(axis=1)
+    beta = np.hypot(un, vn)
+    sh = np.sinc(beta / (2 * np.pi))            # sinc(β/2)
+    h = 0.5 * sh                                # sin(β/2)/β
+    quat = np.empty((len(un), 4))
+    quat[:, 0] = np.cos(beta / 2)
+    quat[:, 1] = -vn * h
+    quat[:, 2] = un * h
+    quat[:, 3] = 0.0
+    # Disc k -> k+1 is (0, 0, a) + R (0, 0, b) with a = ds/2 - c + e, b = ds/2 + c: pick e so that its
+    # length is the arc's chord.
+    chord = s / g.n * sh
+    bs = g.b * np.sin(beta)
+    a = -g.b * np.cos(beta) + np.sqrt(np.maximum(chord * chord - bs * bs, 0.0))
+    return quat, a - (g.half - g.c)
+
+
+def prb_rest_shape(quat, e, two_h) -> tuple[np.ndarray, np.ndarray]:
+    """Rest shapes of the joints that make the discrete rod's statics those of the continuous tube.
+
+    Two O(β²) effects of rigid links with a joint between two discs, β the joint's bend: the chamber
+    tendons' moment about the joint is F·d·cos(β/2) instead of F·d, and the disc-to-disc distance is
+    the chord (2h + e)·cos(β/2) while the tube's backbone between the discs is an arc of the same
+    length. So the ball's spring reference becomes w·(1 − cos(β/2)) (k·β = F·d at rest) and the slide's
+    reference (2h + e)·(1 − cos(β/2)/sinc(β/2)) (the arc through the discs keeps the tube's length).
+    Without them the pressure plant of sim3 misses beam theory by 3.7 % of the arm length (p95) at 5 links.
+
+    Args:
+        quat: current ball joint quaternions (w, x, y, z), (M, 4).  e: current slides, m, (M,).
+        two_h: link length between the two joints of each of them, m, (M,).
+    Returns:
+        (reference quaternions (M, 4), reference slides (M,), m).
+    """
+    vec = quat[:, 1:]
+    sin_half = np.linalg.norm(vec, axis=1)
+    half = np.arctan2(sin_half, quat[:, 0])
+    cos_half = np.cos(half)
+    ref_half = half * (1.0 - cos_half)           # same axis, angle β(1 − cos(β/2))
+    scale = np.where(sin_half > 1e-12, np.sin(ref_half) / np.maximum(sin_half, 1e-300), 0.0)
+    ref = np.empty_like(quat)
+    ref[:, 0] = np.cos(ref_half)
+    ref[:, 1:] = vec * scale[:, None]
+    return ref, (two_h + e) * (1.0 - cos_half / _sinc(half))
