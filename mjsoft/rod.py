@@ -15,12 +15,13 @@ import numpy as np
 _SQRT3 = math.sqrt(3.0)
 
 
-def curvature(l1, l2, l3, r):
-    """Curvature coordinates (u, v) of a section (rad per section) from its chamber length changes.
+def curvature(l1, l2, l3, r, n=1):
+    """Curvature coordinates (u, v) of a section (rad) from its chamber length changes, shared by n links.
 
-    Eq. (3) of the paper: u = (l2 + l3 − 2 l1)/(3 r), v = (l3 − l2)/(√3 r); floats or arrays alike.
+    Eq. (3) of the paper: u = (l2 + l3 − 2 l1)/(3 r), v = (l3 − l2)/(√3 r); divided by n, the bend of one
+    of n equal links. Floats or arrays alike.
     """
-    return (l2 + l3 - 2.0 * l1) / (3.0 * r), (l3 - l2) / (_SQRT3 * r)
+    return (l2 + l3 - 2.0 * l1) / (3.0 * r * n), (l3 - l2) / (_SQRT3 * r * n)
 
 
 def segment_curvatures(arm, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -99,8 +100,7 @@ def joint_configuration(arm, q, n_links: int, geometry: Geometry | None = None):
     """
     g = Geometry(arm, n_links) if geometry is None else geometry
     ql = np.asarray(q, dtype=float).reshape(-1, 3)
-    u, v = curvature(ql[:, 0], ql[:, 1], ql[:, 2], g.r)
-    un, vn = u / g.n, v / g.n
+    un, vn = curvature(ql[:, 0], ql[:, 1], ql[:, 2], g.r, g.n)
     s = g.L0 + ql.mean(axis=1)
     beta = np.hypot(un, vn)
     sh = np.sinc(beta / (2 * np.pi))            # sinc(β/2)
