@@ -1,8 +1,8 @@
 """The MuJoCo plant behind the Backend interface: the same command stream as the rig.
 
 Each command runs the shared :class:`~mjsoft.backends.pipeline.CommandPipeline` (check, clip,
-pressure map, guard), hands the guarded pressures to ``SoftArmPhysics`` in pressure mode as the
-equivalent chamber lengths (the map's inverse), and steps one control period.
+pressure map, guard), hands the guarded pressures (Pa, the rig's unit) straight to the pressure plant of
+``SoftArmPhysics`` and steps one control period.
 """
 
 from __future__ import annotations
@@ -20,13 +20,13 @@ class SimBackend(Backend):
 
     Args:
         arm: :class:`mjsoft.arm.Arm`.
-        physics: an existing physics object (``set_command(q)``, ``step(n)``, ``chamber_lengths()``,
-            ``tip_position()``, ``timestep()``); default: ``SoftArmPhysics.build(arm, scene,
-            plant="pressure")`` on :meth:`open`.
+        physics: an existing pressure-plant physics (``set_pressures(p)``, ``step(n)``,
+            ``chamber_lengths()``, ``tip_position()``, ``timestep()``); default:
+            ``SoftArmPhysics.build(arm, scene, plant="pressure")`` on :meth:`open`.
         scene: passed to ``SoftArmPhysics.build``.
-        pressure_map: ``"paper"`` | ``"calibrated"``: the map of the pipeline *and* of the plant (the
-            pressure plant maps lengths back with its own map, so the two must agree). Default: the
-            given physics' own map, else the paper's.  dt: control period, s.  slew_rate: Pa/s.
+        pressure_map: ``"paper"`` | ``"calibrated"`` | a map object: the pipeline's map (and the one the
+            measured pressures are read with). Default: the given physics' own map, else the paper's.
+        dt: control period, s.  slew_rate: Pa/s.
         build_kwargs: more ``SoftArmPhysics.build`` arguments (``links_per_segment``, ``gravity`` ...).
     """
 
@@ -50,10 +50,14 @@ class SimBackend(Backend):
         self._log: list[dict] = []
 
     def open(self) -> None:
+        from mjsoft.plants import PressurePlant
+
         if self.physics is None:
             from mjsoft.physics import SoftArmPhysics
             self.physics = SoftArmPhysics.build(self.arm_params, scene=self.scene, plant="pressure",
                                                 **self.build_kwargs)
+        if not isinstance(self.physics.plant, PressurePlant):
+            raise ValueError(f"SimBackend drives the pressure plant, got the {self.physics.plant.name} plant")
         h = float(self.physics.timestep())
         self._n_steps = max(1, int(round(self.pipeline.dt / h)))
         if not math.isclose(self._n_steps * h, self.pipeline.dt, rel_tol=1e-6):
@@ -74,7 +78,7 @@ class SimBackend(Backend):
         if self.state != "ARMED":
             raise DeviceFault(f"command() on a plant that is {self.state}")
         stage = self.pipeline(lengths)
-        self.physics.set_command(self.pipeline.map.length(stage.p_guarded))
+        self.physics.set_pressures(stage.p_guarded)
         self.physics.step(self._n_steps)
         self._seq += 1
         self._t += self._n_steps * float(self.physics.timestep())
@@ -95,10 +99,10 @@ class SimBackend(Backend):
                          tip=tip)
 
     def vent(self) -> bool:
-        """Zero pressure: command the lengths the map gives for 0 Pa (0 m for the paper's map)."""
+        """Zero pressure on every channel."""
         self.pipeline.reset()
         if self.physics is not None and self.state != "CLOSED":
-            self.physics.set_command(self.pipeline.map.length(np.zeros(self.n)))
+            self.physics.set_pressures(np.zeros(self.n))
             self._log.append({"kind": "vent", "seq": self._seq, "t": self._t})
             self.state = "VENTED"
         return True

@@ -1,37 +1,20 @@
-"""SimBackend: the same pipeline as the rig, one control period per command."""
+"""SimBackend: the same pipeline as the rig, one control period per command, pressures straight to the plant."""
 
 import numpy as np
 import pytest
 
 from mjsoft.backends.base import DeviceFault, log_arrays
-from mjsoft.backends.pipeline import LinearMap
 from mjsoft.backends.sim import SimBackend
+from mjsoft.physics import SoftArmPhysics
 
 
-class StubPhysics:
-    """The SoftArmPhysics surface the backend uses, with the chambers following the command."""
+@pytest.fixture
+def plant(arm):
+    return SoftArmPhysics.build(arm, plant="pressure", pressure_map="paper")
 
-    def __init__(self, arm, h=0.002):
-        self.h, self.n = h, arm.n_chambers
-        self.pressure_map = LinearMap(np.asarray(arm.pressure_gain), np.zeros(self.n))
-        self.commands, self.steps, self.q = [], 0, np.zeros(self.n)
-        self.status = "ok"
 
-    def timestep(self):
-        return self.h
-
-    def set_command(self, q):
-        self.commands.append(np.array(q))
-        self.q = np.array(q)
-
-    def step(self, n=1):
-        self.steps += n
-
-    def chamber_lengths(self):
-        return self.q.copy()
-
-    def tip_position(self):
-        return np.zeros(3)
+def _chamber_ctrl(physics):
+    return physics.data.ctrl[physics.plant.act_chambers].copy()
 
 
 def _commands(arm, T=30, seed=0):
@@ -39,20 +22,20 @@ def _commands(arm, T=30, seed=0):
     return rng.uniform(-0.01, 0.03, (T, arm.n_chambers))
 
 
-def test_sim_steps_one_period_and_vents(arm):
-    phys = StubPhysics(arm)
-    with SimBackend(arm, phys, dt=0.02) as sim:
+def test_sim_steps_one_period_and_vents(arm, plant):
+    with SimBackend(arm, plant, dt=0.02) as sim:
         r = sim.command(arm.q_max)
-        assert phys.steps == 10 and r.t == pytest.approx(0.02)
-        np.testing.assert_allclose(phys.commands[-1], phys.pressure_map.length(r.p_guarded))
-        np.testing.assert_allclose(r.p_measured, r.p_guarded)
+        assert plant.data.time == pytest.approx(0.02) and r.t == pytest.approx(0.02)
+        # The guarded pressures reach the plant's actuators as they are: no Pa -> m -> Pa round trip.
+        np.testing.assert_array_equal(_chamber_ctrl(plant), r.p_guarded)
+        np.testing.assert_allclose(r.p_measured, sim.pipeline.map.pressure(plant.chamber_lengths()))
         assert sim.read().tip.shape == (3,)
-    np.testing.assert_array_equal(phys.commands[-1], np.zeros(arm.n_chambers))   # vented on exit
+    np.testing.assert_array_equal(_chamber_ctrl(plant), np.zeros(arm.n_chambers))   # vented on exit
 
 
-def test_sim_and_rig_get_the_same_command_stream(arm, board, rig_on):
+def test_sim_and_rig_get_the_same_command_stream(arm, plant, board, rig_on):
     cmds = _commands(arm)
-    with SimBackend(arm, StubPhysics(arm), dt=0.02) as sim:
+    with SimBackend(arm, plant, dt=0.02) as sim:
         for q in cmds:
             sim.command(q)
     with rig_on(board, dt=0.02) as rig:
@@ -63,22 +46,22 @@ def test_sim_and_rig_get_the_same_command_stream(arm, board, rig_on):
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
-def test_sim_diverged_plant_is_a_fault(arm):
-    phys = StubPhysics(arm)
+def test_sim_diverged_plant_is_a_fault(arm, plant):
     with pytest.raises(DeviceFault, match="diverged"):
-        with SimBackend(arm, phys) as sim:
+        with SimBackend(arm, plant) as sim:
             sim.command(arm.l_mid)
-            phys.status = "diverged"
+            plant.data.qvel[3] = np.nan            # what a blow-up looks like from inside
             sim.command(arm.l_mid)
+    assert plant.status == "diverged" and np.isfinite(plant.data.qpos).all()
+
+
+def test_sim_needs_the_pressure_plant(arm):
+    with pytest.raises(ValueError, match="pressure plant, got the length plant"):
+        SimBackend(arm, SoftArmPhysics.build(arm, plant="length")).open()
 
 
 def test_sim_on_the_mujoco_pressure_plant(arm):
-    physics = pytest.importorskip("mjsoft.physics")
-    try:
-        phys = physics.SoftArmPhysics.build(arm, plant="pressure", pressure_map="paper")
-    except Exception as err:  # the model module is still moving: skip, don't mask our own bugs
-        pytest.skip(f"SoftArmPhysics.build(proto2, plant='pressure') failed: {err}")
-    with SimBackend(arm, phys, dt=0.02) as sim:
+    with SimBackend(arm, dt=0.02) as sim:
         for _ in range(25):
             r = sim.command(arm.l_mid)
         assert np.all(np.isfinite(r.p_measured)) and np.all(r.p_guarded <= arm.pressure_max)
