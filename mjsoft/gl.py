@@ -3,7 +3,9 @@
 Both libraries read ``MUJOCO_GL`` once, at import, and dm_control fails its *import* when the named
 backend cannot start (``MUJOCO_GL=egl`` without a working EGL display raises ImportError from
 ``import dm_control.mujoco``), after which PyOpenGL is bound to that platform for the process. So the
-choice is made first, in a subprocess probe of dm_control's own renderer import:
+choice is made first, in a subprocess probe that creates (and frees) a small context with dm_control's
+own renderer: importing a renderer module is not enough (dm_control's OSMesa module imports without
+libOSMesa and fails only at the first context):
 
 1. ``MUJOCO_GL`` set by the user: kept as it is;
 2. otherwise ``egl`` (headless, GPU or Mesa llvmpipe), else ``osmesa`` (libosmesa6), else
@@ -19,22 +21,20 @@ import subprocess
 import sys
 
 BACKENDS = ("egl", "osmesa")
-_PROBE = {
-    "egl": "from dm_control._render.pyopengl import egl_renderer",
-    "osmesa": "from dm_control._render.pyopengl import osmesa_renderer",
-}
+# Creates a context of the named backend and frees it; prints the backend dm_control took.
+_PROBE = "from dm_control import _render; _render.Renderer(8, 8).free(); print(_render.BACKEND)"
 
 
 def probe(backend: str, env: dict | None = None) -> bool:
-    """Whether dm_control can start the ``backend`` renderer (``egl`` | ``osmesa``), in a subprocess."""
-    if backend not in _PROBE:
+    """Whether dm_control can create a ``backend`` context (``egl`` | ``osmesa``), in a subprocess."""
+    if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     env = dict(os.environ if env is None else env, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
     try:
-        proc = subprocess.run([sys.executable, "-c", _PROBE[backend]], env=env, capture_output=True, timeout=60)
+        proc = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=60)
     except (OSError, subprocess.TimeoutExpired):
         return False
-    return proc.returncode == 0
+    return proc.returncode == 0 and proc.stdout.split()[-1:] == [backend]
 
 
 def choose_backend() -> str:

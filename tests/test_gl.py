@@ -106,3 +106,15 @@ def test_osmesa_fallback_renders_the_frame_egl_renders(tmp_path):
     a, b = frames["fallback"][1], frames["egl"][1]
     assert a.std() > 5                                   # a real picture, not a blank frame
     assert np.abs(a - b).mean() < 2.0                    # the same software rasteriser underneath
+
+
+@pytest.mark.parametrize("backend", gl.BACKENDS)
+def test_probe_says_yes_exactly_where_a_frame_renders(backend, tmp_path):
+    """The probe's answer is the renderer's: no backend that imports but cannot make a context."""
+    code = ("import sys, numpy as np; from mjsoft import render; import mujoco\n"
+            "from mjsoft.arm import load_arm; from mjsoft.model import build_model\n"
+            "m = build_model(load_arm('sim3'), plant='kinematic'); d = mujoco.MjData(m); mujoco.mj_forward(m, d)\n"
+            "r = render.make_renderer(m, 32, 24); r.update_scene(d, camera='front')\n"
+            "assert r.render().std() > 1; r.close()")
+    out = _python(code, _env(MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend))
+    assert gl.probe(backend, _env()) == (out.returncode == 0), out.stderr[-500:]
