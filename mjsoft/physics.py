@@ -24,7 +24,7 @@ from mjsoft import names, plants
 from mjsoft._mujoco import dm_mujoco, mujoco, wrapper
 from mjsoft.arm import BASE_RANGE
 from mjsoft.pressure_map import get_map
-from mjsoft.rod import lengths_from_tendons
+from mjsoft.rod import hermite, hermite_plan, lengths_from_tendons
 from mjsoft.sensing import ArmObstacles
 
 QVEL_MAX = 1.0e4     # |qvel| beyond this (m/s or rad/s) is a divergence even without a MuJoCo warning
@@ -300,39 +300,18 @@ class SoftArmPhysics(dm_mujoco.Physics):
         return self._d.qpos[self._joints.base].copy()
 
     def body_points(self, points) -> np.ndarray:
-        """World positions of backbone points [(section, xi), ...] (1-based sections), m, (K, 3).
-
-        Between two discs the backbone is the cubic Hermite curve of the disc centres and tangents.
-        """
+        """World positions of backbone points [(section, xi), ...] (1-based sections), m, (K, 3):
+        the cubic Hermite curve of the disc centres and tangents (:func:`mjsoft.rod.hermite`)."""
         self._sync()
         key = tuple((int(a), float(b)) for a, b in points) if not isinstance(points, tuple) else points
         plan = self._point_cache.get(key)
         if plan is None:
-            plan = self._point_cache[key] = self._point_plan(key)
+            seg, k, h = hermite_plan(key, self.arm.n_segments, self.links_per_segment)
+            plan = self._point_cache[key] = (self._disc[seg, k], self._disc[seg, k + 1], h)
         s0, s1, h = plan
         d = self._d
-        p0, p1 = d.site_xpos[s0], d.site_xpos[s1]
-        t0 = d.site_xmat[s0][:, 2::3]                     # disc z axes (third column of xmat)
-        t1 = d.site_xmat[s1][:, 2::3]
-        c = np.sqrt(((p1 - p0) ** 2).sum(axis=1))[:, None]
-        return h[:, 0:1] * p0 + h[:, 1:2] * c * t0 + h[:, 2:3] * p1 + h[:, 3:4] * c * t1
-
-    def _point_plan(self, points):
-        """Disc sites and Hermite weights (h00, h10, h01, h11) of backbone points, for body_points."""
-        n = self.links_per_segment
-        s0, s1, h = [], [], []
-        for section, xi in points:
-            section, xi = int(section), float(xi)
-            if not 1 <= section <= self.arm.n_segments or not 0.0 <= xi <= 1.0:
-                raise ValueError(f"point ({section}, {xi}) is not (section in 1..{self.arm.n_segments}, "
-                                 "xi in [0, 1])")
-            x = xi * n
-            k = min(int(x), n - 1)
-            t = x - k
-            s0.append(self._disc[section - 1, k])
-            s1.append(self._disc[section - 1, k + 1])
-            h.append((2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2))
-        return np.array(s0, dtype=int), np.array(s1, dtype=int), np.array(h, dtype=float).reshape(-1, 4)
+        # disc z axes: the third column of xmat
+        return hermite(d.site_xpos[s0], d.site_xmat[s0][:, 2::3], d.site_xpos[s1], d.site_xmat[s1][:, 2::3], h)
 
     def backbone_point(self, section: int, xi: float) -> np.ndarray:
         """World position of the backbone point (section, xi), m, (3,)."""

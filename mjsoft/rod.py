@@ -144,3 +144,30 @@ def prb_rest_shape(quat, e, two_h) -> tuple[np.ndarray, np.ndarray]:
     ref[:, 0] = np.cos(ref_half)
     ref[:, 1:] = vec * scale[:, None]
     return ref, (two_h + e) * (1.0 - cos_half / _sinc(half))
+
+
+def hermite_plan(points, n_segments: int, n_links: int):
+    """Where backbone points [(section, xi), ...] (1-based sections, xi in [0, 1]) lie between the discs.
+
+    Returns (segment index (K,), 0-based; first disc k (K,), the point between discs k and k + 1; the
+    Hermite weights (h00, h10, h01, h11) of each point, (K, 4)).
+    """
+    seg, ks, h = [], [], []
+    for section, xi in points:
+        section, xi = int(section), float(xi)
+        if not 1 <= section <= n_segments or not 0.0 <= xi <= 1.0:
+            raise ValueError(f"point ({section}, {xi}) is not (section in 1..{n_segments}, xi in [0, 1])")
+        x = xi * n_links
+        k = min(int(x), n_links - 1)
+        t = x - k
+        seg.append(section - 1)
+        ks.append(k)
+        h.append((2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2))
+    return np.array(seg, dtype=int), np.array(ks, dtype=int), np.array(h, dtype=float).reshape(-1, 4)
+
+
+def hermite(p0, t0, p1, t1, h) -> np.ndarray:
+    """Points of the cubic Hermite curves from p0 (unit tangent t0) to p1 (t1), tangents scaled by the
+    chord; weights h from :func:`hermite_plan`. All (K, 3) but h (K, 4); m."""
+    c = np.sqrt(((p1 - p0) ** 2).sum(axis=1))[:, None]
+    return h[:, 0:1] * p0 + h[:, 1:2] * c * t0 + h[:, 2:3] * p1 + h[:, 3:4] * c * t1
