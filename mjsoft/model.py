@@ -43,7 +43,6 @@ from mjsoft.arm import BASE_RANGE
 from mjsoft.names import CAMERAS  # noqa: F401 - the cameras every model has (``_cameras``)
 from mjsoft.rod import joint_offset
 
-PLANTS = tuple(plants.PLANTS)
 DAMPING_TIME = 0.1         # s, joint damping = DAMPING_TIME × stiffness: ~critical for the slowest modes
 BASE_MASS = 0.5            # kg
 BASE_KP = 4000.0           # N/m, base slide servos

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjsoft import load_arm, model, plants, tasks
+from mjsoft import load_arm, plants, tasks
 from mjsoft.physics import SoftArmPhysics
 from mjsoft.pressure_map import get_map
 
@@ -12,7 +12,7 @@ from mjsoft.pressure_map import get_map
 def test_one_registry_of_plants():
     assert tuple(plants.PLANTS) == ("kinematic", "length", "pressure")
     assert all(cls.name == name for name, cls in plants.PLANTS.items())
-    assert model.PLANTS == tasks.PLANTS == tuple(plants.PLANTS)
+    assert tasks.PLANTS == tuple(plants.PLANTS)
     with pytest.raises(ValueError, match="kinematic"):
         plants.get("hydraulic")
     with pytest.raises(ValueError, match="plant must be one of"):
