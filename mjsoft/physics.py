@@ -124,7 +124,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
 
     def _mark_good(self) -> None:
         """The current state is the last good one; warnings so far are not ours."""
-        self.plant.restart()
+        self.plant.reset_schedule()
         self._n_warn = int(self._d.warning.number.sum())
         self._save_good()
 

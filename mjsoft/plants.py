@@ -107,8 +107,8 @@ class Plant:
         """Apply the command of a fresh start (build, reset)."""
         self.apply(q, base)
 
-    def restart(self) -> None:
-        """The state was set from outside (reset, copy): restart any internal schedule."""
+    def reset_schedule(self) -> None:
+        """The state was set from outside (reset, copy): start any internal schedule over."""
 
     def advance(self, nstep: int) -> int:
         """Advance up to ``nstep`` timesteps; returns how many ran (a chunk: health is checked after it)."""
@@ -220,7 +220,7 @@ class PressurePlant(Plant):
         d.ctrl[self.act_spine] = total
         d.ctrl[self.act_axial] = total
 
-    def restart(self) -> None:
+    def reset_schedule(self) -> None:
         self._step_count = 0
 
     def advance(self, nstep: int) -> int:

@@ -39,8 +39,6 @@ class SimBackend(Backend):
         if pressure_map is None:
             own = getattr(physics, "pressure_map", None)
             pressure_map = own if own is not None else "paper"
-        if isinstance(pressure_map, str):
-            self.build_kwargs.setdefault("pressure_map", pressure_map)
         self.pipeline = CommandPipeline(arm, pressure_map, dt=dt, slew_rate=slew_rate)
         self.n = arm.n_chambers
         self.state = "CLOSED"
