@@ -1,0 +1,318 @@
+"""Many episodes in parallel: a spawn-safe process pool on this machine, or Ray tasks on a cluster.
+
+    jobs = [Job("plane", c, "kinematic", seed) for seed in range(20) for c in ("mfi", "apf")]
+    results = run_sweep(jobs, workers="auto")          # metrics dicts, in job order
+
+A job is a small picklable description; ``episode_fn`` (default :func:`run_job`) is a module-level
+function that runs one job and returns a picklable result. Every worker keeps the models it built
+in a per-process cache (:func:`worker_cache`), so a worker builds each (task, plant, links) model
+once and reuses it across seeds: an episode on a reused environment gives bit-identical metrics to
+one on a fresh environment (``run_episode`` reseeds the task and resets the physics), so the
+results do not depend on which worker ran which seed. Only ``controller_us_per_step`` (a timing)
+differs from run to run.
+
+Workers start with the ``spawn`` method, never ``fork``: a forked child would inherit MuJoCo's GL
+context and the parent's threads (tqdm's monitor, Ray's). Workers ignore SIGINT; the parent owns
+Ctrl-C and SIGTERM, stops every worker at once and raises :class:`SweepInterrupted` with the
+episodes finished so far. A job that raises stops the sweep the same way, with :class:`SweepError`,
+one line naming the job.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import dataclasses
+import json
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from typing import Any
+
+from mjsoft.errors import MjsoftError
+
+EXECUTORS = ("process", "ray")
+_CACHE: dict = {}
+_CACHE_SIZE = 8        # models kept per process (a sweep over more tasks rebuilds the oldest)
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """One episode: a shipped task name, a task TOML path or a task dict (the TOML's tables), the
+    controller ("mfi" | "apf"), the plant (None: the task's), the seed, and options:
+    ``duration`` (s, overrides the task's), ``links_per_segment``, ``out`` (folder for the record;
+    on a cluster a folder every node shares; None or absent: no record)."""
+
+    task: str | dict
+    controller: str = "mfi"
+    plant: str | None = None
+    seed: int = 0
+    options: dict = dataclasses.field(default_factory=dict)
+
+    def __str__(self) -> str:
+        name = self.task.get("name", "task dict") if isinstance(self.task, dict) else self.task
+        return f"{name} {self.controller} plant={self.plant or 'task'} seed={self.seed}"
+
+
+class SweepInterrupted(Exception):
+    """Ctrl-C or SIGTERM stopped the sweep. ``done``: [(job index, result)] of the finished
+    episodes in job order; ``results``: their results; ``signal``: the signal's name."""
+
+    def __init__(self, done: list, total: int, signame: str):
+        self.done, self.total, self.signal = done, total, signame
+        self.results = [r for _, r in done]
+        super().__init__(f"sweep interrupted ({signame}): {len(done)} of {total} episodes finished")
+
+
+class SweepError(MjsoftError):
+    """A job raised: one line naming the job and the error. ``done`` as in :class:`SweepInterrupted`;
+    ``details``: the worker's traceback text."""
+
+    def __init__(self, reason: str, done: list, details: str = ""):
+        super().__init__(reason)
+        self.done, self.details = done, details
+        self.results = [r for _, r in done]
+
+
+# --- worker side ---------------------------------------------------------------------------------
+def worker_cache(key, build):
+    """``build()`` once per process per hashable ``key``, then the same object (a model, an environment)."""
+    if key in _CACHE:
+        _CACHE[key] = _CACHE.pop(key)           # most recently used last
+        return _CACHE[key]
+    value = build()
+    _CACHE[key] = value
+    while len(_CACHE) > _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    return value
+
+
+def _task_key(task) -> str:
+    return json.dumps(task, sort_keys=True, default=str) if isinstance(task, dict) else str(task)
+
+
+def _build(job: Job):
+    from mjsoft import suite, tasks
+
+    task = tasks.task_from_dict(job.task) if isinstance(job.task, dict) else tasks.load_task(job.task)
+    task = task.with_plant(job.plant)
+    if job.options.get("duration") is not None:
+        task = dataclasses.replace(task, duration=float(job.options["duration"]))
+    return task, suite.make_environment(task, random=0, links_per_segment=job.options.get("links_per_segment"))
+
+
+def run_job(job: Job) -> dict:
+    """Run one :class:`Job` on this process's cached environment; its metrics, with ``record`` (the
+    record folder, or None)."""
+    from mjsoft import episode, record
+
+    key = (_task_key(job.task), job.plant, job.options.get("duration"), job.options.get("links_per_segment"))
+    task, env = worker_cache(key, lambda: _build(job))
+    out = job.options.get("out")
+    name = record.default_name(task.name, f"{job.controller}_{task.plant}_seed{job.seed}")
+    m, path = episode.run_episode(task, job.controller, seed=job.seed, env=env, out_dir=out, name=name)
+    return {**m, "record": None if path is None else str(path)}
+
+
+def _call(episode_fn, index: int, job):
+    """Run one job where a worker runs it; an exception comes back as (False, one line, traceback)."""
+    try:
+        return index, True, episode_fn(job)
+    except Exception as err:  # any failure of a job is reported with the job
+        line = str(err) if isinstance(err, MjsoftError) else f"{type(err).__name__}: {err}"
+        return index, False, (line, traceback.format_exc())
+
+
+def _worker_init() -> None:
+    # Ctrl-C reaches the whole process group: the parent decides, the workers carry on until stopped.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+# --- parent side ---------------------------------------------------------------------------------
+class _Stop(BaseException):
+    """SIGINT or SIGTERM in the parent (a BaseException, so no ``except Exception`` swallows it)."""
+
+
+@contextlib.contextmanager
+def _signals_stop():
+    """Inside the block SIGINT and SIGTERM raise _Stop (main thread only: elsewhere Python keeps them)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise _Stop(signal.Signals(signum).name)
+
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def resolve_workers(workers, n_jobs: int) -> int:
+    """``"auto"`` = the cores this process may use; an int >= 1; never more than the jobs."""
+    if workers == "auto":
+        n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    elif isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1:
+        n = workers
+    else:
+        raise MjsoftError(f"must be a positive integer or 'auto', got {workers!r}", key="workers")
+    return max(1, min(n, n_jobs))
+
+
+def run_sweep(jobs, episode_fn=run_job, *, workers=1, executor: str = "process", address: str | None = None,
+              progress: bool = True, desc: str = "sweep") -> list:
+    """Run every job with ``episode_fn`` and return the results in job order.
+
+    Args:
+        jobs: picklable job descriptions (usually :class:`Job`). episode_fn: a module-level function
+            ``job -> result`` (picklable by reference; it may use :func:`worker_cache`).
+        workers: 1 (this process, no pool), N, or "auto" (every core); with Ray, the most tasks in
+            flight ("auto": as many as the cluster schedules). executor: "process" | "ray".
+        address: the Ray cluster (``ray.init(address=...)``; None: a running ``ray.init`` or a local one).
+        progress: one tqdm bar on stderr for the whole sweep. desc: its label.
+    Raises:
+        SweepInterrupted: SIGINT/SIGTERM; every worker is stopped, the finished results are kept on it.
+        SweepError: a job raised (the other workers are stopped); one line naming the job.
+    """
+    from tqdm import tqdm
+
+    jobs = list(jobs)
+    if executor not in EXECUTORS:
+        raise MjsoftError(f"must be one of {', '.join(EXECUTORS)}, got {executor!r}", key="executor")
+    n = None if executor == "ray" and workers == "auto" else resolve_workers(workers, max(len(jobs), 1))
+    results: dict[int, Any] = {}
+    bar = tqdm(total=len(jobs), desc=desc, unit="ep", disable=not progress, file=sys.stderr)
+
+    def done() -> list:
+        return sorted(results.items())
+
+    def on_result(item) -> None:
+        index, ok, value = item
+        if not ok:
+            raise SweepError(f"job {index} ({jobs[index]}): {value[0]}", done(), value[1])
+        results[index] = value
+        bar.set_postfix_str(str(jobs[index]), refresh=False)
+        bar.update()
+
+    try:
+        with _signals_stop():
+            if executor == "ray":
+                _run_ray(jobs, episode_fn, n, address, on_result)
+            elif n == 1:
+                for i, job in enumerate(jobs):
+                    on_result(_call(episode_fn, i, job))
+            else:
+                _run_pool(jobs, episode_fn, n, on_result)
+    except (_Stop, KeyboardInterrupt) as stop:
+        raise SweepInterrupted(done(), len(jobs), str(stop) or "SIGINT") from None
+    finally:
+        bar.close()
+    return [results[i] for i in range(len(jobs))]
+
+
+def _run_pool(jobs, episode_fn, n: int, on_result) -> None:
+    ctx = multiprocessing.get_context("spawn")
+    pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
+    clean = False
+    try:
+        pending = {pool.submit(_call, episode_fn, i, job): i for i, job in enumerate(jobs)}
+        while pending:
+            finished, _ = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
+            for f in sorted(finished, key=pending.get):
+                i = pending.pop(f)
+                try:
+                    item = f.result()
+                except cf.process.BrokenProcessPool:
+                    item = (i, False, ("a worker process died (killed, or a crash in native code)", ""))
+                on_result(item)
+        clean = True
+    finally:
+        if clean:
+            pool.shutdown(wait=True)
+        else:
+            _stop_pool(pool)
+
+
+def _stop_pool(pool: cf.ProcessPoolExecutor) -> None:
+    """Stop every worker now (a running episode is not waited for) and reap them."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + 5.0
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
+
+
+def _run_ray(jobs, episode_fn, n: int | None, address: str | None, on_result) -> None:
+    try:
+        import ray
+    except ModuleNotFoundError:
+        raise MjsoftError("needs Ray: pip install 'mjsoft[ray]'", key="executor") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, log_to_driver=False)
+    remote = ray.remote(num_cpus=1, max_retries=0)(_call)
+    waiting = list(enumerate(jobs))
+    flying: list = []
+    try:
+        while waiting or flying:
+            while waiting and (n is None or len(flying) < n):
+                i, job = waiting.pop(0)
+                flying.append(remote.remote(episode_fn, i, job))
+            ready, flying = ray.wait(flying, num_returns=1, timeout=0.5)
+            for ref in ready:
+                on_result(ray.get(ref))
+    finally:
+        for ref in flying:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
+# --- benchmark -------------------------------------------------------------------------------------
+def bench_sweep(max_workers: int | None = None, *, plants=("kinematic", "length"), task: str = "plane",
+                episodes: int | None = None, duration: float = 3.0, controller: str = "mfi",
+                out=sys.stdout) -> list[dict]:
+    """Episodes per second with 1 ... N workers (N: the cores) and the scaling efficiency
+    eps(N) / (N eps(1)); prints a table and returns its rows.
+
+    Each figure is one whole sweep as a user runs it, cold: the workers' start (spawn, imports) and
+    model builds are inside the time, and workers=1 runs in this process on an empty cache. Jobs:
+    ``episodes`` seeds (default 8 per worker of the largest pool) of ``task``, ``duration`` s each.
+    """
+    n_max = resolve_workers(max_workers or "auto", 1 << 30)
+    n_ep = episodes or 8 * n_max
+    rows = []
+    for plant in plants:
+        jobs = [Job(task, controller, plant, seed, {"duration": duration}) for seed in range(n_ep)]
+        eps1 = None
+        for n in range(1, n_max + 1):
+            _CACHE.clear()
+            t0 = time.perf_counter()
+            run_sweep(jobs, workers=n, progress=False)
+            seconds = time.perf_counter() - t0
+            eps = n_ep / seconds
+            eps1 = eps1 or eps
+            rows.append({"task": task, "plant": plant, "workers": n, "episodes": n_ep, "seconds": seconds,
+                         "episodes_per_s": eps, "speedup": eps / eps1, "efficiency": eps / (n * eps1)})
+    print(f"mjsoft bench sweep  ({task}, {controller.upper()}, {duration:g} s episodes, {n_ep} per sweep, "
+          f"spawn pool; {os.cpu_count()} cores here)", file=out)
+    print(f"{'plant':10}{'workers':>8}{'seconds':>9}{'episodes/s':>11}{'speed-up':>9}{'efficiency':>11}", file=out)
+    for r in rows:
+        print(f"{r['plant']:10}{r['workers']:>8}{r['seconds']:>9.2f}{r['episodes_per_s']:>11.2f}"
+              f"{r['speedup']:>8.2f}x{r['efficiency']:>11.2f}", file=out)
+    print("efficiency = eps(N) / (N eps(1)); target >= 0.8 up to the core count", file=out)
+    return rows
