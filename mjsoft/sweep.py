@@ -134,23 +134,27 @@ def _worker_init() -> None:
 
 
 # --- parent side ---------------------------------------------------------------------------------
-class _Stop(BaseException):
-    """SIGINT or SIGTERM in the parent (a BaseException, so no ``except Exception`` swallows it)."""
+class _Stop(KeyboardInterrupt):
+    """SIGINT or SIGTERM in the parent. A KeyboardInterrupt: no ``except Exception`` swallows it, and
+    Ray's blocking calls, which check signals themselves, pass it on as one."""
 
 
 @contextlib.contextmanager
 def _signals_stop():
-    """Inside the block SIGINT and SIGTERM raise _Stop (main thread only: elsewhere Python keeps them)."""
+    """Inside the block SIGINT and SIGTERM raise _Stop; yields a dict that gets the signal's name
+    (main thread only: elsewhere Python keeps the handlers)."""
+    caught: dict = {}
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield caught
         return
 
     def stop(signum, frame):
-        raise _Stop(signal.Signals(signum).name)
+        caught["name"] = signal.Signals(signum).name
+        raise _Stop(caught["name"])
 
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        yield
+        yield caught
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -167,15 +171,16 @@ def resolve_workers(workers, n_jobs: int) -> int:
     return max(1, min(n, n_jobs))
 
 
-def run_sweep(jobs, episode_fn=run_job, *, workers=1, executor: str = "process", address: str | None = None,
+def run_sweep(jobs, episode_fn=run_job, *, workers=None, executor: str = "process", address: str | None = None,
               progress: bool = True, desc: str = "sweep") -> list:
     """Run every job with ``episode_fn`` and return the results in job order.
 
     Args:
         jobs: picklable job descriptions (usually :class:`Job`). episode_fn: a module-level function
             ``job -> result`` (picklable by reference; it may use :func:`worker_cache`).
-        workers: 1 (this process, no pool), N, or "auto" (every core); with Ray, the most tasks in
-            flight ("auto": as many as the cluster schedules). executor: "process" | "ray".
+        workers: 1 (this process, no pool; the default), N, or "auto" (every core); with Ray, the most
+            tasks in flight (None or "auto", the default: as many as the cluster schedules).
+        executor: "process" | "ray".
         address: the Ray cluster (``ray.init(address=...)``; None: a running ``ray.init`` or a local one).
         progress: one tqdm bar on stderr for the whole sweep. desc: its label.
     Raises:
@@ -187,7 +192,10 @@ def run_sweep(jobs, episode_fn=run_job, *, workers=1, executor: str = "process",
     jobs = list(jobs)
     if executor not in EXECUTORS:
         raise MjsoftError(f"must be one of {', '.join(EXECUTORS)}, got {executor!r}", key="executor")
-    n = None if executor == "ray" and workers == "auto" else resolve_workers(workers, max(len(jobs), 1))
+    if workers is None or (workers == "auto" and executor == "ray"):
+        n = None if executor == "ray" else 1
+    else:
+        n = resolve_workers(workers, max(len(jobs), 1))
     results: dict[int, Any] = {}
     bar = tqdm(total=len(jobs), desc=desc, unit="ep", disable=not progress, file=sys.stderr)
 
@@ -202,8 +210,9 @@ def run_sweep(jobs, episode_fn=run_job, *, workers=1, executor: str = "process",
         bar.set_postfix_str(str(jobs[index]), refresh=False)
         bar.update()
 
+    caught: dict = {}
     try:
-        with _signals_stop():
+        with _signals_stop() as caught:
             if executor == "ray":
                 _run_ray(jobs, episode_fn, n, address, on_result)
             elif n == 1:
@@ -211,8 +220,8 @@ def run_sweep(jobs, episode_fn=run_job, *, workers=1, executor: str = "process",
                     on_result(_call(episode_fn, i, job))
             else:
                 _run_pool(jobs, episode_fn, n, on_result)
-    except (_Stop, KeyboardInterrupt) as stop:
-        raise SweepInterrupted(done(), len(jobs), str(stop) or "SIGINT") from None
+    except KeyboardInterrupt:
+        raise SweepInterrupted(done(), len(jobs), caught.get("name", "SIGINT")) from None
     finally:
         bar.close()
     return [results[i] for i in range(len(jobs))]
