@@ -292,36 +292,63 @@ def _run_ray(jobs, episode_fn, n: int | None, address: str | None, on_result) ->
 
 
 # --- benchmark -------------------------------------------------------------------------------------
+def _timed_job(job: Job) -> tuple[float, float]:
+    """:func:`run_job` with its wall-clock start and end (``time.time``: one clock for all processes here)."""
+    t0 = time.time()
+    run_job(job)
+    return t0, time.time()
+
+
 def bench_sweep(max_workers: int | None = None, *, plants=("kinematic", "length"), task: str = "plane",
-                episodes: int | None = None, duration: float = 3.0, controller: str = "mfi",
-                out=sys.stdout) -> list[dict]:
+                episodes: int | None = None, duration: float = 10.0, controller: str = "mfi",
+                links_per_segment: int | None = None, out=sys.stdout) -> list[dict]:
     """Episodes per second with 1 ... N workers (N: the cores) and the scaling efficiency
     eps(N) / (N eps(1)); prints a table and returns its rows.
 
-    Each figure is one whole sweep as a user runs it, cold: the workers' start (spawn, imports) and
-    model builds are inside the time, and workers=1 runs in this process on an empty cache. Jobs:
-    ``episodes`` seeds (default 8 per worker of the largest pool) of ``task``, ``duration`` s each.
+    ``eps``: one whole sweep as a user runs it, cold (the workers' start, spawn and imports, and
+    their model builds are inside; workers=1 runs in this process on an empty cache). ``eps_running``:
+    the same episodes over the span from the first episode's start to the last one's end (the
+    workers' start left out). Jobs: ``episodes`` seeds (default 8 per worker of the largest pool) of
+    ``task``, ``duration`` s each; ``links_per_segment`` for the dynamic plants (None: the model's).
     """
     n_max = resolve_workers(max_workers or "auto", 1 << 30)
     n_ep = episodes or 8 * n_max
     rows = []
     for plant in plants:
-        jobs = [Job(task, controller, plant, seed, {"duration": duration}) for seed in range(n_ep)]
-        eps1 = None
+        links = None if plant == "kinematic" else links_per_segment
+        jobs = [Job(task, controller, plant, seed, {"duration": duration, "links_per_segment": links})
+                for seed in range(n_ep)]
         for n in range(1, n_max + 1):
             _CACHE.clear()
             t0 = time.perf_counter()
-            run_sweep(jobs, workers=n, progress=False)
+            spans = run_sweep(jobs, _timed_job, workers=n, progress=False)
             seconds = time.perf_counter() - t0
-            eps = n_ep / seconds
-            eps1 = eps1 or eps
+            running = max(b for _, b in spans) - min(a for a, _ in spans)
             rows.append({"task": task, "plant": plant, "workers": n, "episodes": n_ep, "seconds": seconds,
-                         "episodes_per_s": eps, "speedup": eps / eps1, "efficiency": eps / (n * eps1)})
-    print(f"mjsoft bench sweep  ({task}, {controller.upper()}, {duration:g} s episodes, {n_ep} per sweep, "
-          f"spawn pool; {os.cpu_count()} cores here)", file=out)
-    print(f"{'plant':10}{'workers':>8}{'seconds':>9}{'episodes/s':>11}{'speed-up':>9}{'efficiency':>11}", file=out)
+                         "eps": n_ep / seconds, "eps_running": n_ep / running})
+            one = rows[-n]                                    # this plant's workers=1 row
+            rows[-1]["speedup"] = rows[-1]["eps"] / one["eps"]
+            for k in ("eps", "eps_running"):
+                rows[-1][f"efficiency_{k}"] = rows[-1][k] / (n * one[k])
+    print(f"mjsoft bench sweep  ({task}, {controller.upper()}, {duration:g} s episodes, {n_ep} per sweep, spawn "
+          f"pool; links per segment: {links_per_segment or 'default'}; {os.cpu_count()} cores here)", file=out)
+    print(f"{'':19}{'whole sweep, cold':^38}{'episodes running':^24}", file=out)
+    print(f"{'plant':11}{'workers':>7}{'seconds':>10}{'episodes/s':>12}{'speed-up':>9}{'efficiency':>11}"
+          f"{'episodes/s':>12}{'efficiency':>11}", file=out)
     for r in rows:
-        print(f"{r['plant']:10}{r['workers']:>8}{r['seconds']:>9.2f}{r['episodes_per_s']:>11.2f}"
-              f"{r['speedup']:>8.2f}x{r['efficiency']:>11.2f}", file=out)
+        print(f"{r['plant']:11}{r['workers']:>7}{r['seconds']:>10.2f}{r['eps']:>12.2f}"
+              f"{r['speedup']:>8.2f}x{r['efficiency_eps']:>11.2f}"
+              f"{r['eps_running']:>12.2f}{r['efficiency_eps_running']:>11.2f}", file=out)
     print("efficiency = eps(N) / (N eps(1)); target >= 0.8 up to the core count", file=out)
     return rows
+
+
+def bench_cmd(args) -> int:
+    """``mjsoft bench sweep`` (``--quick``: 2 three-second episodes per worker; ``--links``; ``--workers``: the
+    largest pool)."""
+    quick = getattr(args, "quick", False)
+    n = getattr(args, "workers", None)
+    bench_sweep(None if n in (None, "auto") else n, links_per_segment=getattr(args, "links", None),
+                episodes=2 * resolve_workers(n or "auto", 1 << 30) if quick else None,
+                duration=3.0 if quick else 10.0)
+    return 0
