@@ -211,19 +211,21 @@ def run_sweep(jobs, episode_fn=run_job, *, workers=None, executor: str = "proces
         bar.update()
 
     caught: dict = {}
-    try:
-        with _signals_stop() as caught:
-            if executor == "ray":
-                _run_ray(jobs, episode_fn, n, address, on_result)
-            elif n == 1:
-                for i, job in enumerate(jobs):
-                    on_result(_call(episode_fn, i, job))
-            else:
-                _run_pool(jobs, episode_fn, n, on_result)
-    except KeyboardInterrupt:
-        raise SweepInterrupted(done(), len(jobs), caught.get("name", "SIGINT")) from None
-    finally:
-        bar.close()
+    with contextlib.ExitStack() as stack:
+        # Ray first: ray.init sets its own SIGTERM handler, which the sweep's then replaces.
+        ray = stack.enter_context(_ray_session(address)) if executor == "ray" else None
+        stack.callback(bar.close)
+        try:
+            with _signals_stop() as caught:
+                if ray is not None:
+                    _run_ray(ray, jobs, episode_fn, n, on_result)
+                elif n == 1:
+                    for i, job in enumerate(jobs):
+                        on_result(_call(episode_fn, i, job))
+                else:
+                    _run_pool(jobs, episode_fn, n, on_result)
+        except KeyboardInterrupt:
+            raise SweepInterrupted(done(), len(jobs), caught.get("name", "SIGINT")) from None
     return [results[i] for i in range(len(jobs))]
 
 
@@ -265,14 +267,27 @@ def _stop_pool(pool: cf.ProcessPoolExecutor) -> None:
             p.join(1.0)
 
 
-def _run_ray(jobs, episode_fn, n: int | None, address: str | None, on_result) -> None:
+@contextlib.contextmanager
+def _ray_session(address: str | None):
+    """The running Ray session, or one connected to ``address`` (None: a local Ray) for the block."""
     try:
         import ray
     except ModuleNotFoundError:
         raise MjsoftError("needs Ray: pip install 'mjsoft[ray]'", key="executor") from None
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address, log_to_driver=False)
+    if ray.is_initialized():
+        yield ray
+        return
+    term = signal.getsignal(signal.SIGTERM)
+    ray.init(address=address, log_to_driver=False)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, term)
+
+
+def _run_ray(ray, jobs, episode_fn, n: int | None, on_result) -> None:
     remote = ray.remote(num_cpus=1, max_retries=0)(_call)
     waiting = list(enumerate(jobs))
     flying: list = []
@@ -287,8 +302,6 @@ def _run_ray(jobs, episode_fn, n: int | None, address: str | None, on_result) ->
     finally:
         for ref in flying:
             ray.cancel(ref, force=True)
-        if started:
-            ray.shutdown()
 
 
 # --- benchmark -------------------------------------------------------------------------------------
