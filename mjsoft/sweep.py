@@ -45,7 +45,8 @@ class Job:
     """One episode: a shipped task name, a task TOML path or a task dict (the TOML's tables), the
     controller ("mfi" | "apf"), the plant (None: the task's), the seed, and options:
     ``duration`` (s, overrides the task's), ``links_per_segment``, ``out`` (folder for the record;
-    on a cluster a folder every node shares; None or absent: no record)."""
+    on a cluster a folder every node shares; None or absent: no record), ``name`` (the record
+    folder's name; default ``<UTC time>_<task>_<controller>_<plant>_seed<seed>``)."""
 
     task: str | dict
     controller: str = "mfi"
@@ -113,7 +114,7 @@ def run_job(job: Job) -> dict:
     key = (_task_key(job.task), job.plant, job.options.get("duration"), job.options.get("links_per_segment"))
     task, env = worker_cache(key, lambda: _build(job))
     out = job.options.get("out")
-    name = record.default_name(task.name, f"{job.controller}_{task.plant}_seed{job.seed}")
+    name = job.options.get("name") or record.default_name(task.name, f"{job.controller}_{task.plant}_seed{job.seed}")
     m, path = episode.run_episode(task, job.controller, seed=job.seed, env=env, out_dir=out, name=name)
     return {**m, "record": None if path is None else str(path)}
 
