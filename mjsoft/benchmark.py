@@ -1,0 +1,178 @@
+"""Benchmark statistics: success with its Wilson interval, failure classes, per family and controller.
+
+Pure numpy (matplotlib only in :func:`plot`). The input is a list of per-episode dicts, one per
+(family, seed, controller, plant): the metrics of :func:`mjsoft.episode.run_episode` with ``family``
+added, and optionally the tip's trajectory for the failure classes (:func:`classify`).
+
+Success = the goal reached with no contact (``status == "reached"``: a contact makes the episode's
+status "collision" even when the tip arrives). Every other episode gets one failure class, in this
+order of precedence:
+
+* ``diverged``: the physics diverged (status "diverged").
+* ``contact``: a link touched an obstacle (``collisions > 0``).
+* ``stall``: not reached; over the last :data:`WINDOW` s the tip's mean speed is below
+  :data:`STALL_SPEED` while it is farther than :data:`FAR` from the goal.
+* ``wander``: not reached; over the last WINDOW s the tip still moves (mean speed >= STALL_SPEED)
+  but its goal distance shrank by less than :data:`PROGRESS` (circling, chattering, sliding on a face).
+* ``timeout``: everything else that ran out of time: still closing in on the goal (the distance
+  shrank by PROGRESS or more in the last WINDOW s), or creeping within FAR of it, or no trajectory
+  given to tell.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+
+import numpy as np
+
+FAILURES = ("contact", "stall", "wander", "timeout", "diverged")
+WINDOW = 5.0          # s, the end of the episode that the stall and wander classes look at
+STALL_SPEED = 0.001   # m/s, mean tip speed below which the tip counts as stopped (1/20 of MFI's v_d)
+FAR = 0.01            # m, a stopped tip farther than this from the goal is a stall
+PROGRESS = 0.01       # m, goal distance the tip must gain in the last WINDOW s to count as still arriving
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a success rate k/n (95 % for z = 1.96); (0, 1) for n = 0."""
+    if n == 0:
+        return 0.0, 1.0
+    if not 0 <= k <= n:
+        raise ValueError(f"need 0 <= k <= n, got k={k}, n={n}")
+    p, z2 = k / n, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def success(ep: dict) -> bool:
+    """Reached with no contact."""
+    return ep["status"] == "reached" and not ep.get("collisions", 0)
+
+
+def classify(ep: dict) -> str | None:
+    """None for a success, else one of FAILURES (definitions in the module docstring).
+
+    Reads ``status`` and ``collisions`` and, for stall and wander, ``tip`` ((T, 3) tip positions, m),
+    ``time`` ((T,) s) and ``goal`` ((3,) m) when present (at least the last WINDOW s of the episode).
+    """
+    if ep["status"] == "diverged":
+        return "diverged"
+    if ep.get("collisions", 0) or ep["status"] == "collision":
+        return "contact"
+    if success(ep):
+        return None
+    if ep.get("tip") is None or ep.get("time") is None or ep.get("goal") is None:
+        return "timeout"
+    tip, t = np.asarray(ep["tip"], float), np.asarray(ep["time"], float)
+    last = t >= t[-1] - WINDOW
+    tail, span = tip[last], t[last][-1] - t[last][0]
+    if len(tail) < 2 or span <= 0:
+        return "timeout"
+    speed = np.linalg.norm(np.diff(tail, axis=0), axis=1).sum() / span
+    to_goal = np.linalg.norm(tail - np.asarray(ep["goal"], float), axis=1)
+    if speed < STALL_SPEED:
+        return "stall" if to_goal[-1] > FAR else "timeout"
+    return "wander" if to_goal[0] - to_goal[-1] < PROGRESS else "timeout"
+
+
+def _straight(ep: dict) -> float | None:
+    if ep.get("straight_line_m") is not None:
+        return float(ep["straight_line_m"])
+    if ep.get("tip") is not None and ep.get("goal") is not None:
+        return float(np.linalg.norm(np.asarray(ep["tip"][0], float) - np.asarray(ep["goal"], float)))
+    return None
+
+
+def _median(xs) -> float | None:
+    return float(np.median(xs)) if len(xs) else None
+
+
+def aggregate(results: list[dict]) -> list[dict]:
+    """One row per (family, controller, plant), in first-seen order.
+
+    Each result: {family, seed, controller, plant, status, collisions, time_to_goal_s, path_length_m,
+    min_clearance_m, ...} (run_episode's metrics), with ``straight_line_m`` (start tip to goal, m) or
+    ``tip``/``goal`` for the path ratio and ``tip``/``time``/``goal`` for the failure classes.
+
+    Row keys: family, controller, plant, n, seeds, success, success_rate, ci_low, ci_high (Wilson 95 %),
+    failures {class: count}, median_time_to_goal_s (successes), median_path_ratio (path length over the
+    straight-line distance, successes), min_clearance_m (smallest over all episodes; None without obstacles).
+    """
+    groups: dict[tuple, list[dict]] = {}
+    for ep in results:
+        groups.setdefault((str(ep["family"]), ep["controller"], ep["plant"]), []).append(ep)
+    rows = []
+    for (family, controller, plant), eps in groups.items():
+        won = [e for e in eps if success(e)]
+        classes = [classify(e) for e in eps]
+        lo, hi = wilson(len(won), len(eps))
+        ratios = [e["path_length_m"] / s for e in won if (s := _straight(e))]
+        clear = [e["min_clearance_m"] for e in eps if e.get("min_clearance_m") is not None]
+        rows.append({
+            "family": family, "controller": controller, "plant": plant, "n": len(eps),
+            "seeds": sorted(int(e["seed"]) for e in eps), "success": len(won), "success_rate": len(won) / len(eps),
+            "ci_low": lo, "ci_high": hi, "failures": {f: classes.count(f) for f in FAILURES},
+            "median_time_to_goal_s": _median([e["time_to_goal_s"] for e in won]),
+            "median_path_ratio": _median(ratios),
+            "min_clearance_m": float(min(clear)) if clear else None,
+        })
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """The rows of :func:`aggregate` as a text table."""
+    head = (f"{'family':14}{'ctrl':5}{'plant':10}{'n':>5}{'success':>9}{'95% CI':>13}  "
+            + "".join(f"{f:>9}" for f in FAILURES) + f"{'t goal':>8}{'path/L':>8}{'min clr':>9}")
+    lines = [head]
+    for r in rows:
+        t = "-" if r["median_time_to_goal_s"] is None else f"{r['median_time_to_goal_s']:.1f}s"
+        pr = "-" if r["median_path_ratio"] is None else f"{r['median_path_ratio']:.2f}"
+        mc = "-" if r["min_clearance_m"] is None else f"{1000 * r['min_clearance_m']:.1f}mm"
+        ci = f"{100 * r['ci_low']:.0f}-{100 * r['ci_high']:.0f}%"
+        lines.append(f"{r['family']:14}{r['controller']:5}{r['plant']:10}{r['n']:>5}"
+                     f"{100 * r['success_rate']:>8.0f}%{ci:>13}  " + "".join(f"{r['failures'][f]:>9}" for f in FAILURES)
+                     + f"{t:>8}{pr:>8}{mc:>9}")
+    return "\n".join(lines)
+
+
+def write_json(rows: list[dict], path) -> pathlib.Path:
+    """The rows as JSON (the same keys as the table)."""
+    path = pathlib.Path(path)
+    path.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
+    return path
+
+
+def plot(rows: list[dict], stem) -> list[pathlib.Path]:
+    """Success rate with its Wilson interval per family, one marker per controller; ``stem``.png and .svg.
+
+    Object-oriented matplotlib on the Agg canvas: the global backend is left as it is.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    families = list(dict.fromkeys(r["family"] for r in rows))
+    series = list(dict.fromkeys((r["controller"], r["plant"]) for r in rows))
+    fig = Figure(figsize=(max(4.0, 1.2 * len(families) + 2), 3.2))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    width = 0.7 / max(len(series), 1)
+    for j, (controller, plant) in enumerate(series):
+        sel = [(families.index(r["family"]), r) for r in rows if (r["controller"], r["plant"]) == (controller, plant)]
+        x = np.array([i for i, _ in sel]) + (j - (len(series) - 1) / 2) * width
+        y = np.array([r["success_rate"] for _, r in sel])
+        err = np.array([[r["success_rate"] - r["ci_low"] for _, r in sel],
+                        [r["ci_high"] - r["success_rate"] for _, r in sel]])
+        ax.errorbar(x, 100 * y, yerr=100 * err, fmt="o", capsize=3, label=f"{controller.upper()} ({plant})")
+    ax.set_xticks(range(len(families)), families)
+    ax.set_ylim(-2, 102)
+    ax.set_ylabel("success, % (Wilson 95 %)")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    stem = pathlib.Path(stem)
+    out = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    for p in out:
+        fig.savefig(p, dpi=120)
+    return out
