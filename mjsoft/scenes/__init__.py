@@ -152,14 +152,16 @@ def _goal(rng, arm):
             return s0, g, Witness(tuple(q), None if base is None else tuple(base), 0.0, 0.0)
 
 
-def draw(family, seed: int, *, base: str = "fixed") -> dict:
+def draw(family, seed: int, *, base: str = "fixed", with_witness: bool = False):
     """One feasible task dict (the tasks.py schema) of ``family`` (a name of FAMILIES or a :class:`Folder`).
 
-    Deterministic per (family, seed, base). Raises MjsoftError for an unknown family or base, or a
-    family that finds no feasible draw in MAX_TRIES.
+    Deterministic per (family, seed, base). ``with_witness``: return (dict, :class:`Witness`), the
+    contact-free goal configuration that proves it feasible. Raises MjsoftError for an unknown family
+    or base, or a family that finds no feasible draw in MAX_TRIES.
     """
     if isinstance(family, Folder):
-        return family.draw(seed)
+        data = family.draw(seed)
+        return (data, check_feasible(data)) if with_witness else data
     if family not in FAMILIES:
         raise MjsoftError(f"must be one of {', '.join(FAMILIES)} or a folder of task files; got {family!r}",
                           key="family")
@@ -178,7 +180,7 @@ def draw(family, seed: int, *, base: str = "fixed") -> dict:
         data = _task_dict(family, seed, base, goal, obstacles)
         found = check_feasible(data, witness)
         if found is not None:
-            return data
+            return (data, found) if with_witness else data
     raise MjsoftError(f"no feasible draw in {MAX_TRIES} tries for seed {seed}", key=f"family {family}")
 
 
@@ -246,7 +248,8 @@ class Folder:
 
         task_from_dict(data, source=str(file), base_dir=file.parent)
         if check_feasible(data) is None:
-            raise MjsoftError("no contact-free configuration found at the goal (or the start touches an obstacle)",
+            raise MjsoftError("no contact-free configuration found at the goal (IK from several starts), or the "
+                              f"start configuration is within {1000 * GAP:.0f} mm of an obstacle",
                               file=str(file), key="goal.position")
         return data
 
@@ -290,12 +293,16 @@ def to_toml(data: dict, comment: str = "") -> str:
 
 def write(family, seed: int, path, *, base: str = "fixed") -> pathlib.Path:
     """Draw and write one task file; returns its path (a folder gets ``<name>.toml`` inside it)."""
-    data = draw(family, seed, base=base)
+    data, w = draw(family, seed, base=base, with_witness=True)
     path = pathlib.Path(path)
     if path.is_dir():
         path = path / f"{data['name']}.toml"
     name = family.name if isinstance(family, Folder) else family
-    path.write_text(to_toml(data, f"mjsoft.scenes: family {name}, seed {seed}, {base} base"))
+    q = ", ".join(f"{x:.5f}" for x in w.q)
+    at = "" if w.base is None else f", base at [{w.base[0]:.5f}, {w.base[1]:.5f}]"
+    path.write_text(to_toml(data, f"mjsoft.scenes: family {name}, seed {seed}, {base} base\n"
+                                  f"feasible: the tip reaches the goal at q = [{q}]{at}, clearing every obstacle "
+                                  f"by {1000 * w.goal_gap:.1f} mm (the start by {1000 * w.start_gap:.1f} mm)"))
     return path
 
 

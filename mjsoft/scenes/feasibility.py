@@ -96,23 +96,34 @@ def clearance(arm, obstacles, q, base_xy=None, duration: float = 0.0) -> float:
     return best - radius - 0.5 * spacing
 
 
-def solve_ik(arm, goal, q0, base0=None, *, tol: float = 1e-4, iters: int = 300):
-    """Damped least squares on the modal kinematics, clipped to the actuator box each step.
+def solve_ik(arm, goal, q0, base0=None, *, tol: float = 1e-4, iters: int = 300, max_step: float = 0.01):
+    """Damped least squares on the modal kinematics inside the actuator box.
 
-    Returns (q (3N,), base_xy (2,) or None) with the tip within ``tol`` of ``goal``, or None.
+    A chamber on a limit that the step would push further out is taken out of that step (its
+    Jacobian column zeroed) rather than clipped, so the others take up the motion; steps are at most
+    ``max_step`` (m, in q). Returns (q (3N,), base_xy (2,) or None) with the tip within ``tol`` of
+    ``goal``, or None.
     """
-    q, base = np.array(q0, float), None if base0 is None else np.array(base0, float)
-    lo, hi = arm.q_min, arm.q_max
+    planar = base0 is not None
+    x = np.concatenate([base0, q0]) if planar else np.array(q0, float)
+    lo = np.concatenate([[-BASE_RANGE] * 2, arm.q_min]) if planar else arm.q_min
+    hi = np.concatenate([[BASE_RANGE] * 2, arm.q_max]) if planar else arm.q_max
+    off = 2 if planar else 0
     for _ in range(iters):
-        T, J = kinematics.tip_pose_jacobian(arm, q, base)
+        T, J = kinematics.tip_pose_jacobian(arm, x[off:], x[:2] if planar else None)
         err = np.asarray(goal) - T[:3, 3]
         if np.linalg.norm(err) < tol:
-            return q, base
-        step = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(3), err)
-        if base is not None:
-            base = np.clip(base + step[:2], -BASE_RANGE, BASE_RANGE)
-            step = step[2:]
-        q = np.clip(q + step, lo, hi)
+            return x[off:].copy(), (x[:2].copy() if planar else None)
+        free = np.ones(len(x), dtype=bool)
+        for _ in range(3):
+            Jf = J * free
+            step = Jf.T @ np.linalg.solve(Jf @ Jf.T + 1e-6 * np.eye(3), err)
+            stuck = free & (((x <= lo + 1e-12) & (step < 0)) | ((x >= hi - 1e-12) & (step > 0)))
+            if not stuck.any():
+                break
+            free &= ~stuck
+        norm = np.linalg.norm(step)
+        x = np.clip(x + step * min(1.0, max_step / max(norm, 1e-300)), lo, hi)
     return None
 
 
