@@ -62,6 +62,15 @@ class Motion:
         # np.interp holds the first and the last value outside the table's times.
         return np.stack([np.interp(t, w[:, 0], w[:, k]) for k in (1, 2, 3)], axis=-1)
 
+    def shifted(self, delta) -> Motion:
+        """The motion for an obstacle moved by ``delta`` (3,) m, e.g. by ``[randomize]``: a waypoint
+        path moves with it; linear and sine motions are relative to the position already."""
+        if self.kind != "waypoints":
+            return self
+        d = np.asarray(delta, dtype=float)
+        return dataclasses.replace(self, waypoints=tuple((w[0], *map(float, np.asarray(w[1:]) + d))
+                                                         for w in self.waypoints))
+
     def start(self, p0) -> np.ndarray:
         """Position at t = 0 (a waypoint path's first point; otherwise p0), (3,) m."""
         return self.position(p0, 0.0)

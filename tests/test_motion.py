@@ -43,6 +43,16 @@ def test_waypoints_interpolate_and_hold_after_the_last():
                                    [0.2, -0.1, 0.5], [0.2, -0.1, 0.5]], atol=1e-15)
 
 
+def test_a_shifted_obstacle_takes_its_motion_along():
+    delta = np.array([0.01, -0.02, 0.005])
+    path = parse({"kind": "waypoints", "waypoints": [[0.0, 0.1, 0.0, 0.4], [5.0, 0.1, -0.1, 0.4]]})
+    line = parse({"kind": "linear", "velocity": [0.0, -0.02, 0.0]})
+    t = np.array([0.0, 2.0, 9.0])
+    p0 = np.array([0.1, 0.0, 0.4])
+    np.testing.assert_allclose(path.shifted(delta).position(p0 + delta, t), path.position(p0, t) + delta, atol=1e-15)
+    np.testing.assert_allclose(line.shifted(delta).position(p0 + delta, t), line.position(p0, t) + delta, atol=1e-15)
+
+
 @pytest.mark.parametrize("data", [
     {"kind": "linear", "velocity": [0.0, -0.02, 0.0]},
     {"kind": "sine", "amplitude": [0.01, 0.05, 0.0], "period": 4.0, "phase": 1.0},
