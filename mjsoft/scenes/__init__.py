@@ -27,12 +27,13 @@ from mjsoft import kinematics, resources
 from mjsoft.arm import load_arm
 from mjsoft.config import read_toml
 from mjsoft.errors import MjsoftError
+from mjsoft.navigation.params import MFIParams
 from mjsoft.scenes.feasibility import GAP, Witness, body_points, check_feasible, clearance, euler_of, frame, rotation
 
 FAMILIES = ("plate", "shelves", "clutter", "trap", "moving", "noisy")
 ARM = "sim3"
 DURATION = 60.0            # s
-TIP_SPEED = 0.02           # m/s, MFI's default v_d: the moving obstacles' speeds are fractions of it
+TIP_SPEED = MFIParams.v_d  # m/s, MFI's default desired tip speed: the moving obstacles' speeds are fractions of it
 MAX_TRIES = 200            # draws (goal + obstacles) before a family gives up
 THIN = 0.002               # m, half-thickness of plates and trap walls
 TRAP_KINDS = ("u", "corridor", "cup", "tube")
