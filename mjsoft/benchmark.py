@@ -21,6 +21,7 @@ order of precedence:
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import pathlib
@@ -75,6 +76,29 @@ def classify(ep: dict) -> str | None:
     if speed < STALL_SPEED:
         return "stall" if to_goal[-1] > FAR else "timeout"
     return "wander" if to_goal[0] - to_goal[-1] < PROGRESS else "timeout"
+
+
+class TipTrail:
+    """An ``on_step`` hook for :func:`mjsoft.episode.run_episode` that keeps what :func:`classify` needs
+    without the per-step log: the first tip position and the last ``window`` s of them.
+
+    ``fields(goal)`` gives the result keys ``tip``, ``time``, ``goal`` and ``straight_line_m``.
+    """
+
+    def __init__(self, control_dt: float, window: float = WINDOW):
+        self.first = None
+        self._rows: collections.deque = collections.deque(maxlen=int(round(window / control_dt)) + 2)
+
+    def __call__(self, physics) -> None:
+        tip = np.array(physics.tip_position(), dtype=float)
+        if self.first is None:
+            self.first = tip
+        self._rows.append((float(physics.data.time), tip))
+
+    def fields(self, goal) -> dict:
+        goal = [float(g) for g in goal]
+        return {"time": [t for t, _ in self._rows], "tip": [p.tolist() for _, p in self._rows], "goal": goal,
+                "straight_line_m": float(np.linalg.norm(self.first - goal))}
 
 
 def _straight(ep: dict) -> float | None:

@@ -114,3 +114,21 @@ def test_wilson_rejects_impossible_counts():
     with pytest.raises(ValueError):
         benchmark.wilson(5, 3)
     assert benchmark.wilson(0, 0) == (0.0, 1.0)
+
+
+def test_a_closed_loop_episode_feeds_the_statistics():
+    """A short episode on a drawn scene, its tip kept by TipTrail, goes through classify and aggregate."""
+    from mjsoft import scenes, tasks
+    from mjsoft.episode import run_episode
+
+    data = scenes.draw("clutter", 3)
+    data["duration"] = 6.0
+    task = tasks.task_from_dict(data)
+    trail = benchmark.TipTrail(task.control_dt)
+    m, _ = run_episode(task, "mfi", seed=3, out_dir=None, log_steps=False, on_step=trail)
+    ep = {"family": "clutter", **m, **trail.fields(task.goal)}
+    assert ep["straight_line_m"] == pytest.approx(np.linalg.norm(np.subtract(task.goal, (0, 0, 0.45))), abs=1e-6)
+    assert ep["time"][-1] == pytest.approx(6.0) and ep["time"][-1] - ep["time"][0] >= benchmark.WINDOW
+    (row,) = benchmark.aggregate([ep])
+    assert row["n"] == 1 and sum(row["failures"].values()) + row["success"] == 1
+    assert benchmark.classify(ep) in (None, "contact", "stall", "wander", "timeout")
