@@ -235,8 +235,12 @@ def _scene_objects(spec, scene, total: float) -> None:
               "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER}
     for k, ob in enumerate(scene.obstacles):
         size = list(ob.size) + [0.0] * (3 - len(ob.size))
-        g = spec.worldbody.add_geom(name=names.obstacle(k), type=shapes[ob.shape], pos=ob.position,
-                                    size=size, material="obstacle_mat", contype=_WORLD_BITS[0],
+        # A moving obstacle's geom sits in a mocap body of the same name (the physics moves it every step).
+        body, pos = spec.worldbody, ob.position
+        if ob.motion is not None:
+            body = spec.worldbody.add_body(name=names.obstacle(k), pos=ob.motion.start(ob.position), mocap=True)
+            pos = (0.0, 0.0, 0.0)
+        g = body.add_geom(name=names.obstacle(k), type=shapes[ob.shape], pos=pos, size=size, material="obstacle_mat", contype=_WORLD_BITS[0],
                                     conaffinity=_WORLD_BITS[1], solref=OBSTACLE_SOLREF,
                                     solimp=OBSTACLE_SOLIMP)
         # Task files give radians (MuJoCo's default "xyz" sequence); the spec compiler reads degrees.

@@ -218,3 +218,38 @@ class SensingDelay:
             return points, valid
         self._queue.append(corrupt(points, valid, rng, s.noise, s.dropout))
         return self._queue[0]
+
+
+# --- moving obstacles in a compiled model ----------------------------------------------------------
+class ObstacleMotions:
+    """The moving obstacles of one model, each a mocap body named ``obstacle<k>`` (:mod:`mjsoft.model`).
+
+    Args:
+        obstacles: the scene's obstacles (those with a ``motion``); ``model``: the compiled MjModel.
+    ``place`` moves one's path for an episode (``[randomize]``); ``apply(data)`` puts every moving obstacle
+    where its motion is at ``data.time`` (the plants call it before every physics step).
+    """
+
+    def __init__(self, obstacles, model):
+        from mjsoft import names
+
+        self.paths = {k: (np.asarray(o.position, float), o.motion) for k, o in enumerate(obstacles)
+                      if o.motion is not None}
+        self.mocap = {k: int(model.body(names.obstacle(k)).mocapid[0]) for k in self.paths}
+
+    def __bool__(self) -> bool:
+        return bool(self.paths)
+
+    def copy(self) -> ObstacleMotions:
+        new = object.__new__(ObstacleMotions)
+        new.paths, new.mocap = dict(self.paths), self.mocap
+        return new
+
+    def place(self, k: int, position, motion: Motion) -> None:
+        """Obstacle k starts from ``position`` (3,) m and follows ``motion``."""
+        self.paths[k] = (np.asarray(position, float), motion)
+
+    def apply(self, data) -> None:
+        t = data.time
+        for k, (p0, motion) in self.paths.items():
+            data.mocap_pos[self.mocap[k]] = motion.position(p0, t)

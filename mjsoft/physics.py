@@ -23,6 +23,7 @@ from mjsoft import model as model_lib
 from mjsoft import names, plants
 from mjsoft._mujoco import dm_mujoco, mujoco, wrapper
 from mjsoft.arm import BASE_RANGE
+from mjsoft.motion import ObstacleMotions
 from mjsoft.pressure_map import get_map
 from mjsoft.rod import hermite, hermite_plan, lengths_from_tendons
 from mjsoft.sensing import ArmObstacles
@@ -47,24 +48,26 @@ class SoftArmPhysics(dm_mujoco.Physics):
                                   timestep=timestep)
         obj = cls.__new__(cls)
         obj._configure(arm, plants.get(plant), n_links, get_map(arm, pressure_map),
-                       0 if scene is None else len(scene.obstacles))
+                       () if scene is None else tuple(scene.obstacles))
         dm_mujoco.Physics.__init__(obj, wrapper.MjData(wrapper.MjModel(m)))
         return obj
 
     # --- set-up --------------------------------------------------------------------------------
-    def _configure(self, arm, plant_cls, n_links, pressure_map, n_obstacles):
+    def _configure(self, arm, plant_cls, n_links, pressure_map, obstacles):
         self.arm = arm
         self._plant_cls = plant_cls
         self.links_per_segment = n_links
         self.pressure_map = pressure_map
-        self._n_obstacles = n_obstacles
+        self._obstacles = obstacles
 
     def copy(self, share_model=False):
         """A copy with the same arm, plant, command, status and full state."""
         new = self.__class__.__new__(self.__class__)
-        new._configure(self.arm, self._plant_cls, self.links_per_segment, self.pressure_map, self._n_obstacles)
+        new._configure(self.arm, self._plant_cls, self.links_per_segment, self.pressure_map, self._obstacles)
         new._warnings_cause_exception = True
         new._reload_from_data(self.data._make_copy(share_model=share_model))
+        if self.motions:
+            new.motions = new.plant.motions = self.motions.copy()
         new._command = self._command.copy()
         new.plant.apply(*new._split(new._command))      # the plant's own state; ctrl is copied below
         src, dst = self._d, new._d
@@ -102,7 +105,10 @@ class SoftArmPhysics(dm_mujoco.Physics):
                                    for i in seg for j in names.CHAMBERS])
         self._point_cache: dict = {}
         links = [m.geom(names.link(i, k)).id for i in seg for k in range(1, n + 1)]
-        obstacles = [m.geom(names.obstacle(k)).id for k in range(self._n_obstacles)]
+        obstacles = [m.geom(names.obstacle(k)).id for k in range(len(self._obstacles))]
+        # Moving obstacles (mocap bodies): ``motions.place`` sets an episode's paths, the plant moves them.
+        self.motions = ObstacleMotions(self._obstacles, m) if any(o.motion for o in self._obstacles) else None
+        self.plant.motions = self.motions
         self._arm_obstacles = ArmObstacles(m, links, obstacles)
         self._jacp = np.zeros((3, m.nv))
         self._good_qpos = np.zeros(m.nq)
@@ -117,6 +123,8 @@ class SoftArmPhysics(dm_mujoco.Physics):
         """A fresh start at the rest command, chamber lags settled."""
         self._status = "ok"
         self._command = np.zeros(self.arm.n_action)
+        if self.motions:
+            self.motions.apply(self._d)
         self.plant.start(*self._split(self._command))
         self._settle_actuators()
         self._mark_good()
@@ -148,6 +156,8 @@ class SoftArmPhysics(dm_mujoco.Physics):
                              f"({self.arm.n_action},), got {q.shape}")
         d = self._d
         mujoco.mj_resetData(self._m, d)
+        if self.motions:
+            self.motions.apply(d)
         self._status = "ok"
         self._command = np.clip(q, self._low, self._high)
         ql, base = self._split(self._command)
@@ -253,6 +263,8 @@ class SoftArmPhysics(dm_mujoco.Physics):
         if self._m.na:
             np.copyto(d.act, self._good_act)
         d.time = self._good_time
+        if self.motions:
+            self.motions.apply(d)
         d.qacc[:] = 0.0
         self._status = "diverged"
         mujoco.mj_kinematics(self._m, d)
@@ -329,6 +341,11 @@ class SoftArmPhysics(dm_mujoco.Physics):
     def obstacle_geom_ids(self) -> np.ndarray:
         """Geom ids of the obstacles, in scene order."""
         return self._arm_obstacles.obstacles.copy()
+
+    def obstacle_positions(self) -> np.ndarray:
+        """World positions of the obstacles' centres, in scene order, m, (n_obstacles, 3)."""
+        self._sync()
+        return self._d.geom_xpos[self._arm_obstacles.obstacles].copy()
 
     def arm_obstacle_contacts(self) -> int:
         """Number of arm–obstacle contacts in the current configuration."""

@@ -82,6 +82,7 @@ class Plant:
                          # p95 tip error 0.81/0.56/0.45/0.32 % at 20/15/15/4.6x real time (pressure 21x,
                          # proto2 length 49x, pressure 42x at 5): 5 holds both the 1 % and the speed targets
     dynamic = True       # MuJoCo integrates it (health-checked); the kinematic plant only writes shapes
+    motions = None       # the model's moving obstacles (:class:`mjsoft.motion.ObstacleMotions`), set by the physics
 
     def __init__(self, arm, model, data, joints: RodJoints, pressure_map):
         self.arm, self.m, self.d, self.joints, self.pressure_map = arm, model, data, joints, pressure_map
@@ -112,8 +113,18 @@ class Plant:
 
     def advance(self, nstep: int) -> int:
         """Advance up to ``nstep`` timesteps; returns how many ran (a chunk: health is checked after it)."""
-        mujoco.mj_step(self.m, self.d, nstep)
+        self._step(nstep)
         return nstep
+
+    def _step(self, nstep: int) -> None:
+        """``nstep`` mj_steps; moving obstacles are put in place before each one (and after the last)."""
+        if not self.motions:
+            mujoco.mj_step(self.m, self.d, nstep)
+            return
+        for _ in range(nstep):
+            self.motions.apply(self.d)
+            mujoco.mj_step(self.m, self.d)
+        self.motions.apply(self.d)
 
     def set_pressures(self, p) -> None:
         raise ValueError(f"the {self.name} plant takes chamber lengths, not pressures: use the pressure plant")
@@ -172,6 +183,8 @@ class KinematicPlant(LengthPlant):
         dt = nstep * m.opt.timestep
         mujoco.mj_differentiatePos(m, d.qvel, dt, self._qpos_prev, d.qpos)
         d.time += dt
+        if self.motions:
+            self.motions.apply(d)
         mujoco.mj_kinematics(m, d)
         return nstep
 
@@ -229,7 +242,7 @@ class PressurePlant(Plant):
         if phase == 0:
             self._correct()
         k = min(nstep, CORRECT_EVERY - phase)
-        mujoco.mj_step(self.m, self.d, k)
+        self._step(k)
         self._step_count += k
         return k
 

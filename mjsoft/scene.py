@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from mjsoft.motion import Motion
+
 SHAPES = ("box", "sphere", "capsule", "cylinder")
 # MuJoCo half-size entries each shape uses.
 SIZE_LEN = {"box": 3, "sphere": 1, "capsule": 2, "cylinder": 2}
@@ -15,13 +17,14 @@ SIZE_LEN = {"box": 3, "sphere": 1, "capsule": 2, "cylinder": 2}
 
 @dataclasses.dataclass(frozen=True)
 class Obstacle:
-    """One static obstacle. ``size`` holds MuJoCo half-sizes; ``euler`` is MuJoCo's default
-    convention (eulerseq "xyz", rotating axes), rad."""
+    """One obstacle. ``size`` holds MuJoCo half-sizes; ``euler`` is MuJoCo's default convention
+    (eulerseq "xyz", rotating axes), rad. ``motion`` (None: static) moves it from ``position`` over time."""
 
     shape: str
     position: tuple[float, float, float]
     size: tuple[float, ...]
     euler: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    motion: Motion | None = None
 
     def __post_init__(self):
         if self.shape not in SHAPES:

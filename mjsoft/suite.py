@@ -143,10 +143,14 @@ class Navigate(base.Task):
 
 
 def _move_scene(physics: SoftArmPhysics, task: tasks.Task) -> None:
-    """Put this episode's goal and obstacles in place (static world geoms: their model poses)."""
+    """Put this episode's goal and obstacles in place (static world geoms: their model poses; moving
+    ones: their paths, followed by the physics every step)."""
     physics.named.model.site_pos["goal"] = task.goal
     for k, ob in enumerate(task.obstacles):
-        physics.named.model.geom_pos[f"obstacle{k}"] = ob.position
+        if ob.motion is None:
+            physics.named.model.geom_pos[f"obstacle{k}"] = ob.position
+        else:
+            physics.motions.place(k, ob.position, ob.motion)
 
 
 def make_environment(task: tasks.Task, random=None, plant: str | None = None, time_limit: float | None = None,

@@ -17,6 +17,7 @@ from mjsoft import plants, resources
 from mjsoft.arm import BASE_RANGE, BASES, Arm, load_arm
 from mjsoft.config import Table, read_toml
 from mjsoft.errors import MjsoftError
+from mjsoft.motion import SensingNoise, motion_from_table, sensing_noise_from_table
 from mjsoft.scene import SHAPES, SIZE_LEN, Obstacle, Scene
 
 PLANTS = tuple(plants.PLANTS)
@@ -46,6 +47,7 @@ class Task:
     controller: dict = dataclasses.field(default_factory=dict, compare=False)  # {"mfi": {...}, "apf": {...}}
     settle_time: float = 0.0      # s the tip must stay inside the tolerance to count as reached
     sensing_margin: float | None = None   # m obstacle inflation for sensing; None: arm radius + 8 mm
+    sensing_noise: SensingNoise = SensingNoise()   # [sensing] noise, latency, dropout (off by default)
     source: str | None = dataclasses.field(default=None, compare=False)
 
     @property
@@ -57,10 +59,8 @@ class Task:
         """This task with the ``[randomize]`` half-ranges drawn once from ``random`` (seed or Generator)."""
         rng = random if isinstance(random, np.random.Generator) else np.random.default_rng(random)
         goal = np.asarray(self.goal) + rng.uniform(-1, 1, 3) * np.asarray(self.randomize_goal)
-        obstacles = tuple(dataclasses.replace(o, position=tuple(
-            float(x) for x in np.asarray(o.position)
-            + rng.uniform(-1, 1, 3) * np.asarray(self.randomize_obstacle_position)))
-            for o in self.obstacles)
+        obstacles = tuple(_shifted(o, rng.uniform(-1, 1, 3) * np.asarray(self.randomize_obstacle_position))
+                          for o in self.obstacles)
         return dataclasses.replace(self, goal=tuple(float(x) for x in goal), obstacles=obstacles,
                                    randomize_goal=(0.0, 0.0, 0.0), randomize_obstacle_position=(0.0, 0.0, 0.0))
 
@@ -97,8 +97,13 @@ class Task:
         for o in self.obstacles:
             lines += ["", "[[obstacle]]", f"shape = {_toml(o.shape)}", f"position = {_toml(o.position)}",
                       f"size = {_toml(o.size)}", f"euler = {_toml(o.euler)}"]
+            if o.motion is not None:
+                lines += ["[obstacle.motion]"] + [f"{k} = {_toml(v)}" for k, v in o.motion.to_dict().items()]
+        sensing = {k: v for k, v in dataclasses.asdict(self.sensing_noise).items() if v}
         if self.sensing_margin is not None:
-            lines += ["", "[sensing]", f"margin = {_toml(self.sensing_margin)}"]
+            sensing["margin"] = self.sensing_margin
+        if sensing:
+            lines += ["", "[sensing]"] + [f"{k} = {_toml(v)}" for k, v in sensing.items()]
         if any(self.randomize_goal) or any(self.randomize_obstacle_position):
             lines += ["", "[randomize]", f"goal = {_toml(self.randomize_goal)}",
                       f"obstacle_position = {_toml(self.randomize_obstacle_position)}"]
@@ -108,6 +113,12 @@ class Task:
             if self.controller.get("apf"):
                 lines += ["", "[controller.apf]"] + [f"{k} = {_toml(v)}" for k, v in self.controller["apf"].items()]
         return "\n".join(lines) + "\n"
+
+
+def _shifted(o: Obstacle, delta) -> Obstacle:
+    """``o`` moved by ``delta`` (3,) m: its start position, and a waypoint path with it."""
+    motion = None if o.motion is None else o.motion.shifted(delta)
+    return dataclasses.replace(o, position=tuple(float(x) for x in np.asarray(o.position) + delta), motion=motion)
 
 
 def _toml(value) -> str:
@@ -217,14 +228,16 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
         if any(not s > 0 for s in size):
             raise t.error("size", f"half-sizes must be positive, got {list(size)}")
         euler = t.vector("euler", (0.0, 0.0, 0.0), length=3)
+        motion = motion_from_table(t.table("motion")) if t.has("motion") else None
         t.done()
-        obstacles.append(Obstacle(shape=shape, position=position, size=size, euler=euler))
+        obstacles.append(Obstacle(shape=shape, position=position, size=size, euler=euler, motion=motion))
     rand_t = top.table("randomize")
     rand_goal = rand_t.vector("goal", (0.0, 0.0, 0.0), length=3, nonnegative=True)
     rand_obs = rand_t.vector("obstacle_position", (0.0, 0.0, 0.0), length=3, nonnegative=True)
     rand_t.done()
     sense_t = top.table("sensing")
     sensing_margin = sense_t.number("margin", None, nonnegative=True)
+    sensing_noise = sensing_noise_from_table(sense_t)
     sense_t.done()
     controller = _controller_overrides(top.table("controller"))
     top.done()
@@ -234,7 +247,8 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
                 plant=plant, duration=duration, control_dt=control_dt, start_q=tuple(start_q),
                 start_base=tuple(start_base), goal=tuple(goal), tolerance=tolerance, obstacles=tuple(obstacles),
                 randomize_goal=rand_goal, randomize_obstacle_position=rand_obs, controller=controller,
-                settle_time=settle_time, sensing_margin=sensing_margin, source=source)
+                settle_time=settle_time, sensing_margin=sensing_margin, sensing_noise=sensing_noise,
+                source=source)
 
 
 def load_task(name_or_path: str | pathlib.Path) -> Task:
