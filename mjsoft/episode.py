@@ -1,13 +1,16 @@
-"""Closed-loop episodes: ``mjsoft run``, ``mjsoft compare``, ``mjsoft demo``, ``mjsoft bench episode``.
+"""Closed-loop episodes: a dm_control environment of the suite (:mod:`mjsoft.suite`) driven by a reactive
+policy (MFI or the APF baseline, :mod:`mjsoft.navigation`) that sees only the TimeStep.
 
-One episode = a dm_control environment of the suite (:mod:`mjsoft.suite`) driven by a reactive
-policy (MFI or the APF baseline, :mod:`mjsoft.navigation`) that sees only the TimeStep. Every run
-writes a record folder (:mod:`mjsoft.record`); videos and plots are made from records.
+:func:`run_episode` is a short loop; what is measured or kept is done by observers, each called with
+``on_reset(ts, physics)`` after the reset and ``on_step(ts, physics, action)`` after every control step:
+:class:`EpisodeMetrics` (path, clearance, contacts, actuator violation, status) and :class:`StepRecorder`
+(the per-step log of a record, :mod:`mjsoft.record`); callers add their own (the benchmark's tape).
 """
 
 from __future__ import annotations
 
-import argparse
+import contextlib
+import dataclasses
 import math
 import pathlib
 import sys
@@ -15,13 +18,15 @@ import time
 
 import numpy as np
 
-from mjsoft import argtypes, kinematics, record, tasks
+from mjsoft import kinematics, record, steplog, tasks
 from mjsoft.errors import MjsoftError
 
 CONTROLLERS = ("mfi", "apf")
 STATUSES = ("reached", "timeout", "collision", "diverged")
-_STATUS_CODES = {"reached": record.REACHED, "timeout": record.TIMEOUT, "collision": record.COLLISION,
-                 "diverged": record.DIVERGED}
+LOG_LEVELS = ("full", "summary", "none")   # per-step log + summary, summary only (no log.npz), no record
+MAX_SEED = 2**31 - 1                       # dm_control seeds the task's RandomState with it
+_STATUS_CODES = {"reached": steplog.REACHED, "timeout": steplog.TIMEOUT, "collision": steplog.COLLISION,
+                 "diverged": steplog.DIVERGED}
 
 
 def make_policy(controller: str, task: tasks.Task):
@@ -34,141 +39,176 @@ def make_policy(controller: str, task: tasks.Task):
     return cls(task.arm, dt=task.control_dt, params=task.controller_overrides(controller))
 
 
+def record_name(task_name: str, controller: str, plant: str, seed: int, *, stamp: bool = True) -> str:
+    """A record folder name: ``<task>-<controller>-<plant>-s<seed>[-<UTC time>]``, e.g. ``plane-mfi-length-s0007``."""
+    return record.default_name(task_name, controller, plant, f"s{seed:04d}", stamp=stamp)
+
+
+class EpisodeMetrics:
+    """Path length, closest clearance, contact steps, actuator violation and the per-step status code.
+
+    Contact = a link's signed distance to an obstacle below zero (geom margins are 0, so this is where
+    mj_collision reports a contact; one distance pass serves both metrics).
+    """
+
+    def __init__(self, arm, env_task):
+        self._q_lo, self._q_hi = arm.q_min.tolist(), arm.q_max.tolist()
+        self._env_task = env_task
+
+    def on_reset(self, ts, physics) -> None:
+        self.path, self.collisions, self.clearance, self.violation = 0.0, 0, math.inf, 0.0
+        self.code = steplog.RUNNING
+        self._tip = physics.tip_position().tolist()
+        self._obstacles = bool(self._env_task.sampled.obstacles)
+
+    def on_step(self, ts, physics, action) -> None:
+        tip = ts.observation["tip_position"].tolist()
+        self.path += math.dist(tip, self._tip)
+        self._tip = tip
+        clearance = physics.min_clearance() if self._obstacles else math.inf
+        contacts = clearance < 0.0
+        self.collisions += int(contacts)
+        self.clearance = min(self.clearance, clearance)
+        qm = ts.observation["chamber_lengths"].tolist()
+        self.violation = max(self.violation, max(max(a - x, x - b) for x, a, b in zip(qm, self._q_lo, self._q_hi)))
+        if physics.status != "ok":
+            self.code = steplog.DIVERGED
+        elif self._env_task.reached_time is not None:
+            self.code = steplog.REACHED
+        elif contacts:
+            self.code = steplog.COLLISION
+        else:
+            self.code = steplog.RUNNING
+
+    def status(self, physics) -> str:
+        """How the episode ended."""
+        if physics.status != "ok":
+            return "diverged"
+        if self.collisions:
+            return "collision"
+        return "reached" if self._env_task.reached_time is not None else "timeout"
+
+
+class StepRecorder:
+    """Fills a :class:`mjsoft.steplog.StepLog` with one row per control step (``metrics`` gives the status)."""
+
+    def __init__(self, log: steplog.StepLog, arm, env_task, control_dt: float, metrics: EpisodeMetrics):
+        self.log, self._arm, self._env_task, self._dt, self._metrics = log, arm, env_task, control_dt, metrics
+        self._off = 2 if arm.planar else 0
+
+    def on_reset(self, ts, physics) -> None:
+        s = self._env_task.sampled
+        self.log.set_static(goal=np.asarray(s.goal))
+        self._q = np.concatenate([s.start_base, s.start_q]) if self._off else np.asarray(s.start_q)
+        self._append(ts, physics, np.zeros(self._arm.n_action), steplog.RUNNING)
+
+    def on_step(self, ts, physics, action) -> None:
+        rate = (action - self._q) / self._dt
+        self._q = np.asarray(action, dtype=float)
+        self._append(ts, physics, rate, self._metrics.code)
+
+    def _append(self, ts, physics, rate, code) -> None:
+        arm, off, q, obs = self._arm, self._off, self._q, ts.observation
+        qm = obs["chamber_lengths"]
+        tip_cmd = kinematics.point_transform(arm, q[off:], arm.n_segments, 1.0, q[:2] if off else None)[:3, 3]
+        self.log.append(time=physics.data.time, q_command=q,
+                        q_measured=np.concatenate([obs["base_position"], qm]) if off else qm,
+                        tip_command=tip_cmd, tip_measured=obs["tip_position"], sensed_points=obs["sensed_points"],
+                        sensed_valid=obs["sensed_valid"] > 0.5,
+                        sensed_from=np.vstack([obs["tip_position"][None], obs["body_points"]]),
+                        action=rate, status=code, qpos=physics.data.qpos)
+
+
 def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, plant: str | None = None,
                 out_dir: str | pathlib.Path | None = "renders", name: str | None = None,
-                params: dict | None = None, env=None, log_steps: bool = True,
-                on_step=None) -> tuple[dict, pathlib.Path | None]:
+                params: dict | None = None, env=None, log: str = "full",
+                observers=()) -> tuple[dict, pathlib.Path | None]:
     """Run one episode and write its record.
 
     Args:
         task: the task. controller: "mfi" | "apf". seed: the episode's random seed.
         plant: override the task's plant. out_dir: where the record goes (None: no record).
         params: extra entries for params.json. env: an environment to reuse (same task and plant).
-        log_steps: keep the per-step log (False only without a record: the benchmark's closed loop).
-        on_step: called with the physics after the reset and after every control step (or None).
+        log: "full" (record with the per-step log and the model), "summary" (record without them) or
+            "none" (no record).
+        observers: more objects with ``on_reset(ts, physics)`` and ``on_step(ts, physics, action)``.
     Returns:
         (metrics dict, record folder or None).
     """
     from mjsoft import suite
 
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= argtypes.MAX_SEED:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
         raise MjsoftError(f"must be an integer in 0 .. 2**31 - 1, got {seed!r}", key="seed")
+    if log not in LOG_LEVELS:
+        raise MjsoftError(f"must be one of {', '.join(LOG_LEVELS)}, got {log!r}", key="log")
     task = task.with_plant(plant)
     if env is None:
         env = suite.make_environment(task, random=seed)
     else:
         env.task.random.seed(seed)
-    policy = make_policy(controller, task)
-    physics = env.physics
-    arm = task.arm
-    off = 2 if arm.planar else 0
-    if out_dir is not None and not log_steps:
-        raise ValueError("a record needs the per-step log")
-    writer = record.RecordWriter(out_dir, name or record.default_name(task.name, controller)) \
-        if out_dir is not None else None
-    log = writer.log if writer is not None else record.StepLog()
-    ctx = writer if writer is not None else _NullContext()
-    with ctx:
+    policy, physics = make_policy(controller, task), env.physics
+    metrics = EpisodeMetrics(task.arm, env.task)
+    writer = None if out_dir is None or log == "none" else record.RecordWriter(
+        out_dir, name or record_name(task.name, controller, task.plant, seed), steps=log == "full")
+    watch = [metrics] + ([StepRecorder(writer.log, task.arm, env.task, task.control_dt, metrics)]
+                         if writer is not None and log == "full" else []) + list(observers)
+    with writer or contextlib.nullcontext():
         ts = env.reset()
         policy.reset()
-        sampled = env.task.sampled
         if writer is not None:
-            writer.write_task(sampled)
-            writer.write_params({"controller": controller, "seed": seed, "plant": task.plant,
-                                 "controller_params": _params_dict(policy.params),
-                                 "control_dt": task.control_dt, "physics_timestep": physics.timestep(),
-                                 "n_sub_steps": env._n_sub_steps, **(params or {})})
-        log.set_static(goal=np.asarray(sampled.goal))
-        q_lo, q_hi = arm.q_min.tolist(), arm.q_max.tolist()
-        tip_prev = physics.tip_position().tolist()
-        stats = {"path": 0.0, "collisions": 0, "clearance": math.inf, "violation": 0.0, "ctrl_s": 0.0}
-        q_cmd = np.concatenate([sampled.start_base, sampled.start_q]) if off else np.asarray(sampled.start_q)
-
-        def log_step(ts, q_cmd, rate, code):
-            if not log_steps:
-                return
-            obs = ts.observation
-            qm = obs["chamber_lengths"]
-            q_meas = np.concatenate([obs["base_position"], qm]) if off else qm
-            base_xy = q_cmd[:2] if off else None
-            tip_cmd = kinematics.point_transform(arm, q_cmd[off:], arm.n_segments, 1.0, base_xy)[:3, 3]
-            query = np.vstack([obs["tip_position"][None], obs["body_points"]])
-            log.append(time=physics.data.time, q_command=q_cmd, q_measured=q_meas, tip_command=tip_cmd,
-                       tip_measured=obs["tip_position"], sensed_points=obs["sensed_points"],
-                       sensed_valid=obs["sensed_valid"] > 0.5, sensed_from=query, action=rate, status=code,
-                       qpos=physics.data.qpos)
-
-        log_step(ts, q_cmd, np.zeros(arm.n_action), record.RUNNING)
-        if on_step is not None:
-            on_step(physics)
+            _write_start(writer, env, task, controller, seed, policy, params)
+        for o in watch:
+            o.on_reset(ts, physics)
+        ctrl_s = 0.0
         while not ts.last():
             t0 = time.perf_counter()
             action = policy(ts)
-            stats["ctrl_s"] += time.perf_counter() - t0
-            rate = (action - q_cmd) / task.control_dt
-            q_cmd = np.asarray(action, dtype=float)
+            ctrl_s += time.perf_counter() - t0
             ts = env.step(action)
-            tip = ts.observation["tip_position"].tolist()
-            stats["path"] += math.dist(tip, tip_prev)
-            tip_prev = tip
-            # Contact = a link's signed distance to an obstacle below zero (geom margins are 0, so this
-            # is where mj_collision reports a contact; one distance pass serves both metrics).
-            clearance = physics.min_clearance() if sampled.obstacles else math.inf
-            contacts = clearance < 0.0
-            stats["collisions"] += int(contacts)
-            stats["clearance"] = min(stats["clearance"], clearance)
-            qm = ts.observation["chamber_lengths"].tolist()
-            stats["violation"] = max(stats["violation"], max(max(a - x, x - b) for x, a, b in zip(qm, q_lo, q_hi)))
-            code = record.RUNNING
-            if physics.status != "ok":
-                code = record.DIVERGED
-            elif env.task.reached_time is not None:
-                code = record.REACHED
-            elif contacts:
-                code = record.COLLISION
-            log_step(ts, q_cmd, rate, code)
-            if on_step is not None:
-                on_step(physics)
-        n_steps = int(round(physics.data.time / task.control_dt))
-        final_error = env.task.goal_distance(physics)
-        reached_time = env.task.reached_time
-        if physics.status != "ok":
-            status = "diverged"
-        elif stats["collisions"]:
-            status = "collision"
-        elif reached_time is not None:
-            status = "reached"
-        else:
-            status = "timeout"
-        if log_steps and len(log) > 1:
-            # The last row carries how the episode ended (a time-limit end shows as "timeout").
-            log.amend_last(status=_STATUS_CODES[status])
-        metrics = {
-            "task": task.name, "controller": controller, "plant": task.plant, "seed": seed, "status": status,
-            "reached": reached_time is not None, "time_to_goal_s": reached_time,
-            "final_error_m": final_error,
-            "min_clearance_m": None if math.isinf(stats["clearance"]) else stats["clearance"],
-            "collisions": stats["collisions"], "path_length_m": stats["path"],
-            "max_actuator_violation_m": stats["violation"], "steps": n_steps,
-            "sim_time_s": float(physics.data.time), "controller_us_per_step": 1e6 * stats["ctrl_s"] / max(n_steps, 1),
-        }
+            for o in watch:
+                o.on_step(ts, physics, action)
+        m = _summary(task, controller, seed, env, metrics, ctrl_s)
         if writer is not None:
-            writer.write_metrics(metrics)
-    return metrics, (writer.path if writer is not None else None)
+            if log == "full":
+                if len(writer.log) > 1:  # the last row carries how the episode ended (time limit: "timeout")
+                    writer.log.amend_last(status=_STATUS_CODES[m["status"]])
+                writer.write_model(model_xml(env.task.sampled, physics))
+            writer.write_metrics(m)
+    return m, (writer.path if writer is not None else None)
 
 
-class _NullContext:
-    def __enter__(self):
-        return self
+def _summary(task, controller, seed, env, metrics: EpisodeMetrics, ctrl_s: float) -> dict:
+    physics = env.physics
+    n_steps = int(round(physics.data.time / task.control_dt))
+    reached_time = env.task.reached_time
+    return {
+        "task": task.name, "controller": controller, "plant": task.plant, "seed": seed,
+        "status": metrics.status(physics), "reached": reached_time is not None, "time_to_goal_s": reached_time,
+        "final_error_m": env.task.goal_distance(physics),
+        "min_clearance_m": None if math.isinf(metrics.clearance) else metrics.clearance,
+        "collisions": metrics.collisions, "path_length_m": metrics.path,
+        "max_actuator_violation_m": metrics.violation, "steps": n_steps,
+        "sim_time_s": float(physics.data.time), "controller_us_per_step": 1e6 * ctrl_s / max(n_steps, 1),
+    }
 
-    def __exit__(self, *exc):
-        return False
+
+def _write_start(writer, env, task, controller, seed, policy, params) -> None:
+    physics = env.physics
+    writer.write_task(env.task.sampled)
+    writer.write_params({"controller": controller, "seed": seed, "plant": task.plant,
+                         "controller_params": dataclasses.asdict(policy.params), "control_dt": task.control_dt,
+                         "physics_timestep": physics.timestep(), "n_sub_steps": env._n_sub_steps,
+                         "links_per_segment": physics.links_per_segment, **(params or {})})
 
 
-def _params_dict(params) -> dict:
-    import dataclasses
+def model_xml(sampled: tasks.Task, physics) -> str:
+    """MJCF of the model an episode ran on: the episode's goal and obstacles, the physics' links and step."""
+    from mjsoft.model import build_spec
 
-    return {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
+    spec = build_spec(sampled.arm, sampled.scene, links_per_segment=physics.links_per_segment,
+                      plant=sampled.plant, timestep=physics.timestep())
+    spec.compile()
+    return spec.to_xml()
 
 
 def summary_line(m: dict) -> str:
@@ -180,38 +220,44 @@ def summary_line(m: dict) -> str:
 
 
 # --- compare ----------------------------------------------------------------------------------------
-def compare(task: tasks.Task, seeds: int = 20, *, plant: str | None = None, out_dir="renders",
-            progress: bool = True, keep_records: bool = True) -> tuple[dict, pathlib.Path]:
-    """MFI and APF on the same seeds. Returns (summary dict, compare folder)."""
-    from tqdm import tqdm
+def compare(task: tasks.Task, seeds: int = 20, *, first_seed: int = 0, plant: str | None = None,
+            out_dir="renders", progress: bool = True, log: str | None = None) -> tuple[dict, pathlib.Path]:
+    """MFI and APF on the seeds ``first_seed .. first_seed + seeds - 1``.
 
-    if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:
-        raise MjsoftError(f"must be a positive integer, got {seeds!r}", key="seeds")
+    ``log`` is each record's level (:data:`LOG_LEVELS`); None: "full" for the first seed (what the plots
+    and videos are made from) and "summary" for the others. Returns (summary dict, compare folder).
+    """
+    from tqdm import tqdm
 
     from mjsoft import suite
 
+    for key, v, lo in (("seeds", seeds, 1), ("first-seed", first_seed, 0)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            raise MjsoftError(f"must be an integer >= {lo}, got {v!r}", key=key)
+    if first_seed + seeds - 1 > MAX_SEED:
+        raise MjsoftError(f"the last seed {first_seed + seeds - 1} is above 2**31 - 1", key="seeds")
     task = task.with_plant(plant)
-    folder = pathlib.Path(out_dir) / record.default_name(f"compare-{task.name}", task.plant)
+    folder = pathlib.Path(out_dir) / record.default_name("compare", task.name, task.plant)
     folder.mkdir(parents=True, exist_ok=True)
     runs: dict[str, list] = {c: [] for c in CONTROLLERS}
-    env = suite.make_environment(task, random=0)
+    env = suite.make_environment(task, random=first_seed)
     bar = tqdm(total=2 * seeds, desc=f"compare {task.name} ({task.plant})", unit="run", disable=not progress,
                file=sys.stderr)
     paths: dict[str, pathlib.Path | None] = {}
-    for seed in range(seeds):
+    for seed in range(first_seed, first_seed + seeds):
         for c in CONTROLLERS:
-            keep = keep_records or seed == 0
-            m, path = run_episode(task, c, seed=seed, env=env, out_dir=folder if keep else None,
-                                  name=f"{c}-seed{seed}")
+            level = log or ("full" if seed == first_seed else "summary")
+            m, path = run_episode(task, c, seed=seed, env=env, out_dir=folder, log=level,
+                                  name=record_name(task.name, c, task.plant, seed, stamp=False))
             runs[c].append(m)
-            if seed == 0:
+            if seed == first_seed and level == "full":
                 paths[c] = path
             bar.set_postfix_str(f"{c} seed {seed}: {m['status']}")
             bar.update()
     bar.close()
     table = {c: _aggregate(runs[c]) for c in CONTROLLERS}
-    summary = {"task": task.name, "plant": task.plant, "seeds": seeds, "table": table, "runs": runs,
-               "records": {c: str(p) for c, p in paths.items()}}
+    summary = {"task": task.name, "plant": task.plant, "seeds": seeds, "first_seed": first_seed, "table": table,
+               "runs": runs, "records": {c: str(p) for c, p in paths.items() if p is not None}}
     record.write_json(folder / "compare.json", summary)
     return summary, folder
 
@@ -234,7 +280,9 @@ def _aggregate(ms: list[dict]) -> dict:
 
 
 def format_table(summary: dict) -> str:
-    rows = [f"{summary['task']} ({summary['plant']} plant), {summary['seeds']} seeds",
+    last = summary.get("first_seed", 0) + summary["seeds"] - 1
+    rows = [f"{summary['task']} ({summary['plant']} plant), {summary['seeds']} seeds "
+            f"({summary.get('first_seed', 0)}..{last})",
             f"{'':6}{'success':>9}{'reached':>9}{'median t':>10}{'path':>9}{'min clear':>11}"
             f"{'collisions':>12}{'final err':>11}  statuses"]
     for c, a in summary["table"].items():
@@ -245,192 +293,3 @@ def format_table(summary: dict) -> str:
                     f"{a['median_path_length_m']:8.3f}m{mc:>11}{a['runs_with_collision']:>7} runs"
                     f"{1000 * a['median_final_error_m']:8.1f}mm  {st}")
     return "\n".join(rows)
-
-
-# --- CLI --------------------------------------------------------------------------------------------
-def _media(args, rec_path_a, rec_path_b=None, stem=None):
-    """Write the requested video (single or side by side)."""
-    if not getattr(args, "video", None):
-        return None
-    from mjsoft import render
-
-    size = render.parse_size(args.size)
-    if rec_path_b is None:
-        return render.render_record(rec_path_a, args.video, camera=args.camera, size=size, fps=args.fps)
-    return render.render_side_by_side(rec_path_a, rec_path_b, args.video, labels=("MFI", "APF"),
-                                      camera=args.camera, size=size, fps=args.fps)
-
-
-def _check_outputs(args) -> None:
-    """Every output argument checked before anything is simulated (a bad one costs no run)."""
-    if getattr(args, "video", None):
-        from mjsoft import render
-
-        render.check_video_request(args.video, args.size, args.fps, args.camera)
-    if args.json:
-        record.check_output_file(args.json, "--json")
-    out = pathlib.Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise MjsoftError(f"{args.out!r} is a file, not a folder", key="--out")
-    record.check_output_file(out / "x", "--out")
-
-
-def _run_cmd(args) -> int:
-    task = tasks.load_task(args.task)
-    _check_outputs(args)
-    m, path = run_episode(task, args.controller, seed=args.seed, plant=args.plant, out_dir=args.out,
-                          params={"command": " ".join(sys.argv)})
-    print(summary_line(m))
-    print(f"record: {path}")
-    with _OutputsAfter(path):
-        if args.json:
-            record.write_json(args.json, m)
-        video = _media(args, path)
-    if video:
-        print(f"video: {video}")
-    return 0
-
-
-class _OutputsAfter:
-    """Outputs written after a run: a file-system failure there is one line, and the record stays."""
-
-    def __init__(self, kept):
-        self.kept = kept
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, err, tb):
-        if kind is not None and issubclass(kind, OSError):
-            raise MjsoftError(f"cannot write {err.filename or 'an output'} ({err.strerror}); the run's record "
-                              f"is kept in {self.kept}") from None
-        return False
-
-
-def _compare_cmd(args) -> int:
-    from mjsoft import plots
-
-    task = tasks.load_task(args.task)
-    _check_outputs(args)
-    summary, folder = compare(task, args.seeds, plant=args.plant, out_dir=args.out,
-                              keep_records=not args.first_only)
-    print(format_table(summary))
-    recs = summary["records"]
-    figs = plots.plot_comparison({"MFI": recs["mfi"], "APF": recs["apf"]}, folder / "comparison",
-                                 title=f"{task.name} ({summary['plant']} plant), seed 0")
-    print(f"plots: {', '.join(str(f) for f in figs)}")
-    with _OutputsAfter(folder):
-        if args.json:
-            record.write_json(args.json, {k: v for k, v in summary.items() if k != "runs"} | {"runs": summary["runs"]})
-        video = _media(args, recs["mfi"], recs["apf"])
-    if video:
-        print(f"video: {video}")
-    print(f"records: {folder}")
-    return 0
-
-
-def _demo_cmd(args) -> int:
-    """The README's main job: scene (a), MFI against APF, table + Fig. 4-style plot + side-by-side video."""
-    out = pathlib.Path(args.out)
-    ns = argparse.Namespace(task="plane", seeds=args.seeds, plant=None, out=str(out), json=str(out / "demo.json"),
-                            first_only=True, video=str(out / "demo_plane_mfi_vs_apf.mp4"), camera="front",
-                            size="480x360", fps=15)
-    return _compare_cmd(ns)
-
-
-def bench_episode(args) -> int:
-    """Closed-loop episode cost vs the raw mj_step time of the same physics steps (one run).
-
-    The same physics steps: the episode's start state and its per-control-step ``ctrl`` are recorded,
-    then replayed with bare ``mj_step`` calls on a copy of that start state (the same contacts and
-    solver work as in the closed loop, none of the Python around it).
-    """
-    import mujoco
-
-    from mjsoft import suite
-
-    quick = getattr(args, "quick", False)
-    links = getattr(args, "links", None)      # the dynamic plants' links per segment (None: the default)
-    rows = []
-    for task_name, plant in (("plane", "length"), ("plane", "kinematic"), ("prototype", "pressure")):
-        task = tasks.load_task(task_name).with_plant(plant)
-        env = suite.make_environment(task, random=0, time_limit=2.0 if quick else 6.0,
-                                     links_per_segment=None if plant == "kinematic" else links)
-        tape: dict = {"ctrl": []}
-
-        def on_step(physics, tape=tape):
-            if "start" not in tape:
-                m = physics.model.ptr
-                tape["start"] = mujoco.MjData(m)
-                mujoco.mj_copyData(tape["start"], m, physics.data.ptr)
-                tape["spring"] = m.qpos_spring.copy()
-            else:
-                tape["ctrl"].append(physics.data.ctrl.copy())
-
-        t0 = time.perf_counter()
-        m, _ = run_episode(task, "mfi", env=env, out_dir=None, log_steps=False, on_step=on_step)
-        t_episode = time.perf_counter() - t0
-        n_sub = env._n_sub_steps
-        n_phys = m["steps"] * n_sub
-        physics = env.physics
-        mm = physics.model.ptr
-        if plant == "kinematic":
-            # The kinematic plant's "physics step": write joints, mj_kinematics (no dynamics to replay).
-            t1 = time.perf_counter()
-            for _ in range(n_phys):
-                physics.step()
-            t_raw = time.perf_counter() - t1
-        else:
-            dd = tape["start"]
-            spring = mm.qpos_spring.copy()
-            mm.qpos_spring[:] = tape["spring"]
-            t_raw = 0.0
-            for ctrl in tape["ctrl"]:
-                dd.ctrl[:] = ctrl
-                t1 = time.perf_counter()
-                mujoco.mj_step(mm, dd, n_sub)
-                t_raw += time.perf_counter() - t1
-            mm.qpos_spring[:] = spring
-        rows.append((task_name, plant, m["steps"], n_phys, t_episode, t_raw, m["controller_us_per_step"]))
-    print("mjsoft bench episode  (MFI, one core; episode = env.step + policy + metrics; raw = bare mj_step "
-          f"replay of the same steps; links per segment: {links or 'default'})")
-    print(f"{'task':10}{'plant':10}{'ctrl steps':>11}{'phys steps':>11}{'episode s':>10}{'mj_step s':>10}"
-          f"{'ratio':>7}   per control step, us: {'raw':>6}{'policy':>7}{'rest':>6}{'x real time':>12}")
-    for name, plant, n, nphys, te, tr, us in rows:
-        sim_t = n * tasks.load_task(name).control_dt
-        raw_us = 1e6 * tr / n
-        rest_us = 1e6 * te / n - raw_us - us
-        print(f"{name:10}{plant:10}{n:>11}{nphys:>11}{te:>10.2f}{tr:>10.2f}{te / tr:>7.2f}   {'':21}{raw_us:>6.0f}"
-              f"{us:>7.0f}{rest_us:>6.0f}{sim_t / te:>12.1f}")
-    print("rest = environment (observation, sensing, health checks) and the episode's metrics")
-    print("target: episode <= 1.5 x raw mj_step time of the same physics steps (dynamic plants)")
-    return 0
-
-
-def _common(p, video=True):
-    p.add_argument("task", help=f"shipped task ({', '.join(tasks.available_tasks())}) or a task TOML file")
-    p.add_argument("--plant", choices=tasks.PLANTS, default=None, help="override the task's plant")
-    p.add_argument("--out", default="renders", help="folder for the run record(s) (default renders/)")
-    p.add_argument("--json", default=None, help="also write the metrics to this JSON file")
-    if video:
-        p.add_argument("--video", default=None, help="write a video (.mp4 or .gif) of the run")
-        p.add_argument("--camera", default="front", help="camera name (front, side, top)")
-        p.add_argument("--size", default="480x360", help="frame size WxH (default 480x360)")
-        p.add_argument("--fps", type=float, default=15.0, help="video frame rate (default 15)")
-
-
-def add_cli(sub) -> None:
-    p = sub.add_parser("run", help="one closed-loop episode of a task")
-    _common(p)
-    p.add_argument("--controller", choices=CONTROLLERS, default="mfi")
-    p.add_argument("--seed", type=argtypes.seed, default=0, help="episode seed, 0 to 2**31 - 1 (default 0)")
-    p.set_defaults(func=_run_cmd)
-    p = sub.add_parser("compare", help="MFI and APF on the same seeds: table, plots, video")
-    _common(p)
-    p.add_argument("--seeds", type=argtypes.positive_int, default=20)
-    p.add_argument("--first-only", action="store_true", help="keep only the seed-0 records")
-    p.set_defaults(func=_compare_cmd)
-    p = sub.add_parser("demo", help="scene (a): MFI vs APF table, Fig. 4-style plot and side-by-side video")
-    p.add_argument("--seeds", type=argtypes.positive_int, default=5)
-    p.add_argument("--out", default="renders/demo")
-    p.set_defaults(func=_demo_cmd)

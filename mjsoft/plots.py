@@ -1,5 +1,6 @@
 """Comparison plots like the paper's Figs. 4 and 6: (a) the tip trajectory in 3-D and (b) the tip's
-position error against time, MFI in blue and APF in red, goal and obstacles marked.
+position error against time, MFI in blue and APF in red, goal and obstacles marked; and the validation
+plot (rod against the modal kinematics).
 
 Matplotlib with the Agg backend (no display needed). Inputs are run records or their log arrays.
 """
@@ -179,3 +180,39 @@ def plot_comparison(records: Mapping[str, str | os.PathLike | Mapping], out_stem
         written.append(path)
     plt.close(fig)
     return written
+
+
+def plot_validation(result: dict, path: str) -> None:
+    """Tip / body error against the largest segment bending angle, and rod vs kinematic shapes (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    shapes = result.get("shapes", [])
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    ps = result["per_sample"]
+    ax = axes[0]
+    ax.scatter(np.degrees(ps["max_bend_rad"]), ps["tip_error_mm"], s=12, label="tip")
+    ax.scatter(np.degrees(ps["max_bend_rad"]), ps["body_error_mm"], s=12, marker="x", label="body points (max)")
+    ax.axhline(0.01 * result["arm_length_m"] * 1e3, color="r", lw=0.8, ls="--", label="1 % of arm length")
+    ax.set_xlabel("largest segment bending angle (deg)")
+    ax.set_ylabel("error vs modal kinematics (mm)")
+    title = f"{result['arm']} {result['plant']}" + (f" ({result['pressure_map']})" if "pressure_map" in result
+                                                    else "") + f", gravity {'on' if result['gravity'] else 'off'}"
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    for ax, (c, label) in zip(axes[1:], ((0, "x"), (1, "y"))):
+        for k, sh in enumerate(shapes):
+            rod, kin = np.array(sh["rod"]), np.array(sh["kinematics"])
+            line, = ax.plot(kin[:, c], kin[:, 2], lw=1.5, label="kinematics" if k == 0 else None)
+            ax.plot(rod[:, c], rod[:, 2], "o", ms=3, color=line.get_color(), mfc="none",
+                    label="MuJoCo discs" if k == 0 else None)
+        ax.set_xlabel(f"{label} (m)")
+        ax.set_ylabel("z (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"shapes, {label}-z projection")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

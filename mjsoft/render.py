@@ -1,15 +1,14 @@
-"""Offscreen rendering of run records: videos, side-by-side comparisons, stills and GIFs.
+"""Offscreen rendering of run records: videos, side-by-side comparisons and stills.
 
-A record (:mod:`mjsoft.record`) logs the full MuJoCo ``qpos`` of every control step, so a run is
-re-rendered without re-simulating: the model is rebuilt from the record's ``task.toml``, each frame
-sets ``qpos`` and runs only the position stages (``mj_kinematics`` ...). Decorations drawn on top of
-the model's own geoms: the goal (red sphere), the tip trail (blue or the panel's colour), and each
-valid sensed closest point (orange sphere with a connector to the arm point it was sensed from).
+A record (:mod:`mjsoft.record`) logs the full MuJoCo ``qpos`` of every control step and keeps the compiled
+model (``model.xml``), so a run is re-rendered without re-simulating: each frame sets ``qpos`` and runs
+only the position stages (``mj_kinematics`` ...). Decorations drawn on top of the model's own geoms: the
+goal (red sphere), the tip trail (blue or the panel's colour), and each valid sensed closest point
+(green sphere with a connector to the arm point it was sensed from).
 
 Settings for a CPU-only machine (Mesa llvmpipe through EGL): shadows and reflections off,
-``visual.quality.offsamples = 0`` (no MSAA); the shadow map is what costs (../shared/design/
-mujoco4_notes.md). ``MUJOCO_GL`` defaults to egl, else osmesa (:mod:`mjsoft.gl`); where EGL cannot make
-a context at render time, OSMesa is tried.
+``visual.quality.offsamples = 0`` (no MSAA); the shadow map is what costs. ``MUJOCO_GL`` defaults to egl,
+else osmesa (:mod:`mjsoft.gl`); where EGL cannot make a context at render time, OSMesa is tried.
 Videos go through mediapy and the ffmpeg binary that imageio-ffmpeg ships.
 """
 
@@ -20,8 +19,6 @@ import os
 import pathlib
 import subprocess
 import sys
-import time as _time
-from collections.abc import Sequence
 
 from mjsoft.gl import choose_backend  # noqa: I001 - must precede the first mujoco import
 
@@ -30,8 +27,9 @@ choose_backend()
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mjsoft import captions  # noqa: E402
 from mjsoft.errors import MjsoftError  # noqa: E402
-from mjsoft.record import STATUS_NAMES, Record, load_record  # noqa: E402
+from mjsoft.record import Record, load_record  # noqa: E402
 
 DEFAULT_CAMERA = "front"
 DEFAULT_SIZE = (640, 480)
@@ -115,68 +113,42 @@ def _ffmpeg():
 
 # ------------------------------------------------------------------------------------------- models
 
-def _as_mjmodel(built) -> mujoco.MjModel:
-    """The MjModel inside whatever the model builder returns (MjModel, MjSpec, Physics, tuple)."""
-    if isinstance(built, mujoco.MjModel):
-        return built
-    if isinstance(built, mujoco.MjSpec):
-        return built.compile()
-    if isinstance(built, tuple):
-        for item in built:
-            if isinstance(item, (mujoco.MjModel, mujoco.MjSpec)):
-                return _as_mjmodel(item)
-    model = getattr(built, "model", None)  # dm_control Physics: physics.model.ptr
-    if model is not None:
-        return getattr(model, "ptr", model)
-    raise TypeError(f"cannot get an MjModel from {type(built).__name__}")
+def record_model(record: Record) -> mujoco.MjModel:
+    """The record's MuJoCo model: its ``model.xml``; a record written before records kept their model is
+    rebuilt from its ``task.toml`` (mjsoft.tasks + mjsoft.model, with ``params.json``'s links per segment)."""
+    if record.model_file is not None:
+        try:
+            return mujoco.MjModel.from_xml_path(str(record.model_file))
+        except ValueError as err:
+            raise MjsoftError(f"not a loadable model ({str(err).splitlines()[0]})", file=str(record.model_file)) \
+                from None
+    from mjsoft.model import build_model
+    from mjsoft.tasks import load_task
 
-
-def model_for_record(record: Record) -> mujoco.MjModel:
-    """Rebuild the record's MuJoCo model from its ``task.toml`` (mjsoft.tasks + mjsoft.model).
-
-    Builder options other than the defaults (``links_per_segment``, ``gravity``, ``timestep``) are
-    read from ``params.json`` under ``"model"``, so a run with a non-default model re-renders too.
-    """
-    try:
-        from mjsoft.model import build_model
-        from mjsoft.tasks import load_task
-    except ImportError as err:
-        raise MjsoftError(f"cannot rebuild the model: {err}", file=str(record.task_file)) from None
     task = load_task(record.task_file)
-    options = record.params.get("model") or {}
-    if not isinstance(options, dict):
-        raise MjsoftError("must be a table of build_model options", file=str(record.path / "params.json"),
-                          key="model")
-    try:
-        built = build_model(task.arm, task.scene, plant=task.plant, **options)
-    except TypeError as err:
-        raise MjsoftError(f"bad build_model options: {err}", file=str(record.path / "params.json"),
-                          key="model") from None
-    return _as_mjmodel(built)
-
-
-def _record(record: Record | str | os.PathLike) -> Record:
-    return record if isinstance(record, Record) else load_record(record)
+    links = (record.params.get("model") or {}).get("links_per_segment") or record.params.get("links_per_segment")
+    return build_model(task.arm, task.scene, plant=task.plant, links_per_segment=links)
 
 
 # ------------------------------------------------------------------------------------------- frames
 
-def frame_indices(time: np.ndarray, fps: float) -> np.ndarray:
-    """Log rows to show at ``fps`` in real time: the last step at or before each frame time, shape (F,)."""
+def frame_indices(time: np.ndarray, fps: float, duration: float | None = None) -> np.ndarray:
+    """Log rows to show at ``fps`` in real time for ``duration`` s (default the log's): the last step at or
+    before each frame time, held after the log ends; shape (F,)."""
     time = np.asarray(time, dtype=float)
     if time.size == 0:
         return np.zeros(0, dtype=int)
-    n = int(np.floor((time[-1] - time[0]) * fps + 1e-9)) + 1
-    t = time[0] + np.arange(n) / fps
-    return np.clip(np.searchsorted(time, t + 1e-9, side="right") - 1, 0, time.size - 1)
+    t = time - time[0]
+    n = int(np.floor((t[-1] if duration is None else duration) * fps + 1e-9)) + 1
+    return np.clip(np.searchsorted(t, np.arange(n) / fps + 1e-9, side="right") - 1, 0, time.size - 1)
 
 
-def _add_geom(scene: mujoco.MjvScene, gtype, size, pos, rgba, mat=None) -> mujoco.MjvGeom | None:
+def _add_geom(scene: mujoco.MjvScene, gtype, size, pos, rgba) -> mujoco.MjvGeom | None:
     if scene.ngeom >= scene.maxgeom:
         return None
     g = scene.geoms[scene.ngeom]
     mujoco.mjv_initGeom(g, gtype, np.asarray(size, float), np.asarray(pos, float),
-                        np.eye(3).ravel() if mat is None else mat, np.asarray(rgba, np.float32))
+                        np.eye(3).ravel(), np.asarray(rgba, np.float32))
     g.category = mujoco.mjtCatBit.mjCAT_DECOR
     scene.ngeom += 1
     return g
@@ -197,14 +169,11 @@ class FrameSource:
     """Renders the frames of one record: qpos from the log, position stages, decorations.
 
     Args:
-        record: the loaded record.
-        model: its MjModel (rebuilt from task.toml when None).
+        record: the loaded record.  model: its MjModel (None: :func:`record_model`).
         renderer: a renderer to share (same model and size), else one is made.
-        camera: camera name in the model, or "free" for MuJoCo's default free camera.
-        size: (width, height), pixels.
+        camera: camera name in the model, or "free".  size: (width, height), pixels.
         trail_rgba: colour of the tip trail.
-        tendons: draw the chamber tendons (inside the arm; each is drawn as many capsules, which
-            doubles the cost of a frame on a software renderer).
+        tendons: draw the chamber tendons (inside the arm; they double a frame's cost on a software renderer).
     """
 
     def __init__(self, record: Record, *, model: mujoco.MjModel | None = None,
@@ -212,7 +181,7 @@ class FrameSource:
                  size: tuple[int, int] = DEFAULT_SIZE, trail_rgba=DEFAULT_TRAIL_RGBA,
                  tendons: bool = False):
         self.record, self.log = record, record.log
-        self.model = model if model is not None else model_for_record(record)
+        self.model = model if model is not None else record_model(record)
         nq = self.log["qpos"].shape[1]
         if nq != self.model.nq:
             raise MjsoftError(f"log qpos has {nq} entries, the task's model has nq = {self.model.nq} "
@@ -244,9 +213,6 @@ class FrameSource:
             names = [self.model.camera(i).name for i in range(self.model.ncam)]
             raise MjsoftError(f"no camera {name!r}; the model has {names + ['free']}", key="camera")
         return cid
-
-    def __len__(self) -> int:
-        return self.record.n_steps
 
     def render(self, i: int) -> np.ndarray:
         """The frame of log row ``i``: uint8 array (height, width, 3)."""
@@ -300,110 +266,30 @@ class FrameSource:
         self.renderer.close()
 
 
-# ------------------------------------------------------------------------------------------- labels
-
-@functools.cache
-def _glyph(ch: str, px: int) -> np.ndarray:
-    """Coverage mask (line height, advance) of one character, float32 in [0, 1]; Pillow's default font."""
-    from PIL import Image, ImageDraw, ImageFont
-    try:
-        font = ImageFont.load_default(size=px)
-    except TypeError:  # Pillow < 10.1: fixed bitmap font
-        font = ImageFont.load_default()
-    top, bottom = font.getbbox("Ag|")[1::2]
-    width = max(1, int(np.ceil(font.getlength(ch))))
-    img = Image.new("L", (width, bottom + 1))
-    ImageDraw.Draw(img).text((0, 0), ch, fill=255, font=font)
-    return np.asarray(img, dtype=np.float32)[max(0, top - 1):] / 255.0
-
-
-def label(frame: np.ndarray, lines: Sequence[str]) -> np.ndarray:
-    """Draw text lines, white on a black box, in the top-left corner of an RGB uint8 frame.
-
-    Glyphs are rasterised once per character and size (cached) and composed with numpy, so a label
-    costs ~0.1 ms a frame; without Pillow the frame is returned unchanged.
-    """
-    try:
-        px = max(8, frame.shape[0] // 20)
-        masks = [np.concatenate([_glyph(c, px) for c in line], axis=1) for line in lines if line]
-    except ImportError:
-        return frame
-    out = np.array(frame, copy=True)
-    y, pad = 2, 2
-    for mask in masks:
-        h = min(mask.shape[0], out.shape[0] - y - pad)
-        w = min(mask.shape[1], out.shape[1] - 4 - pad)
-        if h <= 0 or w <= 0:
-            break
-        out[y - 1: y + h + 1, 2: 4 + w + pad] = 0  # the box
-        out[y: y + h, 4: 4 + w] = (255 * mask[:h, :w, None]).astype(np.uint8)
-        y += h + pad
-    return out
-
-
-def _caption(log, i: int, name: str | None) -> list[str]:
-    status = STATUS_NAMES.get(int(log["status"][i]), "?")
-    text = f"t = {log['time'][i] - log['time'][0]:5.2f} s  {status}"
-    return [name, text] if name else [text]
-
-
 # ------------------------------------------------------------------------------------------- writing
 
-VIDEO_SUFFIXES = (".mp4", ".gif")
 MAX_SIDE = 8192          # px, largest frame side (MuJoCo's offscreen buffer)
-FPS_RANGE = (1.0, 240.0)  # frames per second a video may have
 
 
-def check_video_request(path, size: str, fps: float, camera: str, key: str = "--video") -> tuple[int, int]:
-    """Check a video request before anything runs: the file type and place, ``WxH``, ``fps`` and the
-    camera name (one of every model's cameras, or "free"). Returns (width, height)."""
-    from mjsoft.model import CAMERAS
-    from mjsoft.record import check_output_file
-
-    path = check_output_file(path, key, VIDEO_SUFFIXES)
-    wh = _check_size(parse_size(size), _codec(path))
-    check_fps(fps)
-    if camera not in CAMERAS + ("free",):
-        raise MjsoftError(f"no camera {camera!r}; the models have {', '.join(CAMERAS + ('free',))}", key="--camera")
-    return wh
-
-
-def check_fps(fps: float) -> float:
-    lo, hi = FPS_RANGE
-    if not (isinstance(fps, (int, float)) and lo <= fps <= hi):
-        raise MjsoftError(f"must lie in {lo:g} .. {hi:g} frames per second, got {fps}", key="--fps")
-    return float(fps)
-
-
-def _check_size(size, codec: str) -> tuple[int, int]:
+def check_size(size, path) -> tuple[int, int]:
+    """(width, height) for an image or video at ``path``: 2 .. MAX_SIDE, even for H.264 (``.mp4``)."""
     w, h = (int(v) for v in size)
     if w < 2 or h < 2:
         raise MjsoftError(f"image size must be at least 2x2, got {w}x{h}", key="size")
     if w > MAX_SIDE or h > MAX_SIDE:
         raise MjsoftError(f"image size must be at most {MAX_SIDE}x{MAX_SIDE}, got {w}x{h}", key="size")
-    if codec == "h264" and (w % 2 or h % 2):
+    if _codec(path) == "h264" and (w % 2 or h % 2):
         raise MjsoftError(f"H.264 video needs an even width and height, got {w}x{h}", key="size")
     return w, h
 
 
-def _tmp_for(path: pathlib.Path) -> pathlib.Path:
-    return path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-
-
-def _write_video(path, frames, n: int, shape_hw, fps: float, *, codec: str, progress: bool,
-                 desc: str) -> pathlib.Path:
-    """Stream ``n`` frames into ``path`` (written to a temporary name, then renamed)."""
-    from tqdm import tqdm
-
-    mediapy = _ffmpeg()
+def _written(path, write) -> pathlib.Path:
+    """Call ``write(tmp)`` on a temporary sibling of ``path``, then rename it to ``path``."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_for(path)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
     try:
-        with mediapy.VideoWriter(tmp, shape=shape_hw, fps=fps, codec=codec) as writer:
-            for frame in tqdm(frames, total=n, desc=desc, unit="frame", disable=not progress,
-                              leave=False):
-                writer.add_image(frame)
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -411,42 +297,32 @@ def _write_video(path, frames, n: int, shape_hw, fps: float, *, codec: str, prog
     return path
 
 
+def _write_video(path, frames, n: int, shape_hw, fps: float, *, progress: bool, desc: str) -> pathlib.Path:
+    """Stream ``n`` frames into ``path``."""
+    from tqdm import tqdm
+
+    def write(tmp):
+        with _ffmpeg().VideoWriter(tmp, shape=shape_hw, fps=fps, codec=_codec(path)) as writer:
+            for frame in tqdm(frames, total=n, desc=desc, unit="frame", disable=not progress, leave=False):
+                writer.add_image(frame)
+
+    return _written(path, write)
+
+
 def _codec(path) -> str:
-    return "gif" if pathlib.Path(path).suffix.lower() == ".gif" else "h264"
+    suffix = pathlib.Path(path).suffix.lower()
+    return {".gif": "gif", ".mp4": "h264"}.get(suffix, suffix[1:])
 
 
 def render_record(record_path: Record | str | os.PathLike, video_path: str | os.PathLike, *,
                   camera: str = DEFAULT_CAMERA, size: tuple[int, int] = DEFAULT_SIZE,
                   fps: float = DEFAULT_FPS, progress: bool = True, model: mujoco.MjModel | None = None,
                   caption: bool = True) -> pathlib.Path:
-    """Re-render a record into a video (``.mp4`` H.264, or ``.gif``), in real time at ``fps``.
-
-    Args:
-        record_path: a record folder (or a loaded Record).
-        video_path: output file; written to a temporary name first.
-        camera: model camera name ("front", "side", ...) or "free".
-        size: (width, height), pixels.
-        fps: frames per second of the video; frames sample the log at the same rate.
-        progress: show a tqdm bar.
-        model: the record's MjModel, when the caller has it (else rebuilt from task.toml).
-        caption: draw the time and status in the corner.
-
-    Returns:
-        The video path.
-    """
-    rec = _record(record_path)
-    if rec.n_steps == 0:
-        raise MjsoftError("the record has no steps to render", file=str(rec.path / "log.npz"))
-    w, h = _check_size(size, _codec(video_path))
-    src = FrameSource(rec, model=model, camera=camera, size=(w, h))
-    idx = frame_indices(rec.log["time"], fps)
-    try:
-        frames = (label(src.render(i), _caption(rec.log, i, None)) if caption else src.render(i)
-                  for i in idx)
-        return _write_video(video_path, frames, len(idx), (h, w), fps, codec=_codec(video_path),
-                            progress=progress, desc=f"render {rec.path.name}")
-    finally:
-        src.close()
+    """Re-render a record (folder or Record) into a video (``.mp4`` H.264, or ``.gif``) at ``fps`` in real
+    time, ``size`` (width, height) pixels, from ``camera`` (a model camera or "free"); ``model``: the
+    record's MjModel when the caller has it (else :func:`record_model`); ``caption``: the time and status
+    in the corner. Returns the video path."""
+    return _render([record_path], video_path, (None,), camera, size, fps, progress, (model,), caption)
 
 
 def render_side_by_side(record_a: Record | str | os.PathLike, record_b: Record | str | os.PathLike,
@@ -457,54 +333,59 @@ def render_side_by_side(record_a: Record | str | os.PathLike, record_b: Record |
                         ) -> pathlib.Path:
     """Two records in one video, left and right, each panel labelled; ``size`` is one panel's.
 
-    The shorter run holds its last frame until the longer one ends. Records of the same task share
+    The shorter run holds its last frame until the longer one ends. Records of the same model share
     one model and renderer.
     """
-    recs = [_record(record_a), _record(record_b)]
-    for r in recs:
-        if r.n_steps == 0:
-            raise MjsoftError("the record has no steps to render", file=str(r.path / "log.npz"))
-    w, h = _check_size(size, _codec(video_path))
-    model_a = models[0] if models[0] is not None else model_for_record(recs[0])
-    same = models[1] is None and recs[1].task_toml == recs[0].task_toml
-    model_b = model_a if same else (models[1] if models[1] is not None else model_for_record(recs[1]))
-    src_a = FrameSource(recs[0], model=model_a, camera=camera, size=(w, h),
-                        trail_rgba=TRAIL_RGBA.get(labels[0], DEFAULT_TRAIL_RGBA))
-    src_b = FrameSource(recs[1], model=model_b, camera=camera, size=(w, h),
-                        renderer=src_a.renderer if same else None,
-                        trail_rgba=TRAIL_RGBA.get(labels[1], TRAIL_RGBA["APF"]))
-    t0 = [r.log["time"][0] if r.n_steps else 0.0 for r in recs]
-    duration = max(r.log["time"][-1] - t for r, t in zip(recs, t0, strict=True) if r.n_steps) \
-        if any(r.n_steps for r in recs) else 0.0
-    n = int(np.floor(duration * fps + 1e-9)) + 1
-    t = np.arange(n) / fps
-    idx = [np.clip(np.searchsorted(r.log["time"] - t0[k], t + 1e-9, side="right") - 1, 0,
-                   max(r.n_steps - 1, 0)) for k, r in enumerate(recs)]
+    return _render([record_a, record_b], video_path, labels, camera, size, fps, progress, models, True)
 
-    def frames():
-        for ia, ib in zip(*idx, strict=True):
-            left = label(src_a.render(ia), _caption(recs[0].log, ia, labels[0]))
-            right = label(src_b.render(ib), _caption(recs[1].log, ib, labels[1]))
-            right[:, :2] = 0  # a thin divider
-            yield np.concatenate([left, right], axis=1)
 
+def _loaded(record: Record | str | os.PathLike) -> Record:
+    rec = record if isinstance(record, Record) else load_record(record)
+    if rec.n_steps == 0:
+        raise MjsoftError("the record has no steps to render", file=str(rec.path / "log.npz"))
+    return rec
+
+
+def _model_text(rec: Record) -> str:
+    return rec.model_file.read_text() if rec.model_file is not None else rec.task_toml
+
+
+def _render(records, video_path, labels, camera, size, fps, progress, models, caption) -> pathlib.Path:
+    """Panels side by side, one per record (labelled, trail in the label's colour)."""
+    recs = [_loaded(r) for r in records]
+    w, h = check_size(size, video_path)
+    srcs: list[FrameSource] = []
     try:
-        return _write_video(video_path, frames(), n, (h, 2 * w), fps, codec=_codec(video_path),
-                            progress=progress, desc="render comparison")
+        for k, (rec, model, name) in enumerate(zip(recs, models, labels, strict=True)):
+            same = k > 0 and model is None and _model_text(rec) == _model_text(recs[0])
+            srcs.append(FrameSource(rec, model=srcs[0].model if same else model, camera=camera, size=(w, h),
+                                    renderer=srcs[0].renderer if same else None,
+                                    trail_rgba=TRAIL_RGBA.get(name, TRAIL_RGBA["APF"] if k else DEFAULT_TRAIL_RGBA)))
+        duration = max(r.log["time"][-1] - r.log["time"][0] for r in recs)
+        idx = [frame_indices(r.log["time"], fps, duration) for r in recs]
+
+        def frames():
+            for rows in zip(*idx, strict=True):
+                panels = [captions.label(s.render(i), captions.caption(s.log, i, name)) if caption else s.render(i)
+                          for s, i, name in zip(srcs, rows, labels, strict=True)]
+                for panel in panels[1:]:
+                    panel[:, :2] = 0  # a thin divider
+                yield np.concatenate(panels, axis=1)
+
+        name = recs[0].path.name if len(recs) == 1 else "comparison"
+        return _write_video(video_path, frames(), len(idx[0]), (h, len(recs) * w), fps, progress=progress,
+                            desc=f"render {name}")
     finally:
-        src_a.close()
-        if not same:
-            src_b.close()
+        for s in {id(s.renderer): s for s in srcs}.values():
+            s.close()
 
 
 def still(record_path: Record | str | os.PathLike, png_path: str | os.PathLike, *,
           camera: str = DEFAULT_CAMERA, size: tuple[int, int] = DEFAULT_SIZE, step: int = -1,
           model: mujoco.MjModel | None = None, caption: bool = False) -> pathlib.Path:
     """One frame of a record (default the last step, with the whole trail) as a PNG."""
-    rec = _record(record_path)
-    if rec.n_steps == 0:
-        raise MjsoftError("the record has no steps to render", file=str(rec.path / "log.npz"))
-    w, h = _check_size(size, "png")
+    rec = _loaded(record_path)
+    w, h = check_size(size, png_path)
     src = FrameSource(rec, model=model, camera=camera, size=(w, h))
     try:
         i = range(rec.n_steps)[step]
@@ -514,85 +395,5 @@ def still(record_path: Record | str | os.PathLike, png_path: str | os.PathLike, 
     finally:
         src.close()
     if caption:
-        img = label(img, _caption(rec.log, i, None))
-    mediapy = _ffmpeg()
-    path = pathlib.Path(png_path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_for(path)
-    mediapy.write_image(tmp, img)
-    os.replace(tmp, path)
-    return path
-
-
-def gif(record_path: Record | str | os.PathLike, gif_path: str | os.PathLike, *,
-        camera: str = DEFAULT_CAMERA, size: tuple[int, int] = (320, 240), fps: float = 10.0,
-        progress: bool = True, model: mujoco.MjModel | None = None) -> pathlib.Path:
-    """A small animated GIF of a record (for a README): 320x240 at 10 fps is about 1 MB for 20 s."""
-    if pathlib.Path(gif_path).suffix.lower() != ".gif":
-        raise MjsoftError("a GIF file name must end in .gif", file=str(gif_path))
-    return render_record(record_path, gif_path, camera=camera, size=size, fps=fps, progress=progress,
-                         model=model)
-
-
-# ------------------------------------------------------------------------------------------- CLI
-
-def parse_size(text: str) -> tuple[int, int]:
-    """'640x480' -> (640, 480)."""
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise MjsoftError(f"size must look like 640x480, got {text!r}", key="--size") from None
-    if w <= 0 or h <= 0:
-        raise MjsoftError(f"size must be positive, got {text!r}", key="--size")
-    return w, h
-
-
-def _handler(args) -> int:
-    from mjsoft.record import check_output_file
-
-    rec = load_record(args.record)
-    size = parse_size(args.size)
-    check_fps(args.fps)
-    outputs = []
-    video = args.video or (None if (args.still or args.gif) else rec.path / f"video_{args.camera}.mp4")
-    if video:
-        check_video_request(video, args.size, args.fps, args.camera)
-    if args.still:
-        check_output_file(args.still, "--still", (".png",))
-    if args.gif:
-        check_output_file(args.gif, "--gif", (".gif",))
-    model = model_for_record(rec)
-    if video:
-        n = len(frame_indices(rec.log["time"], args.fps))
-        t = _time.perf_counter()
-        render_record(rec, video, camera=args.camera, size=size, fps=args.fps,
-                      progress=not args.quiet, model=model)
-        dt = _time.perf_counter() - t
-        outputs.append(f"{video}: {n} frames {size[0]}x{size[1]} at {args.fps:g} fps in {dt:.1f} s "
-                       f"({1e3 * dt / max(n, 1):.0f} ms/frame)")
-    if args.still:
-        still(rec, args.still, camera=args.camera, size=size, model=model)
-        outputs.append(str(args.still))
-    if args.gif:
-        gif(rec, args.gif, camera=args.camera, progress=not args.quiet, model=model)
-        outputs.append(str(args.gif))
-    for line in outputs:
-        print(f"wrote {line}")
-    return 0
-
-
-def add_cli(subparsers) -> None:
-    """Register ``mjsoft render RECORD``."""
-    p = subparsers.add_parser("render", help="re-render a run record (video, still, GIF) without "
-                              "re-simulating", description="Re-render a run record folder from its "
-                              "logged qpos. Default output: RECORD/video_<camera>.mp4.")
-    p.add_argument("record", help="a run record folder (renders/<run>)")
-    p.add_argument("--video", type=pathlib.Path, help="output video (.mp4 or .gif)")
-    p.add_argument("--camera", default=DEFAULT_CAMERA, help="camera name in the model, or 'free' "
-                   f"(default {DEFAULT_CAMERA})")
-    p.add_argument("--size", default="{}x{}".format(*DEFAULT_SIZE), help="WxH pixels (default 640x480)")
-    p.add_argument("--fps", type=float, default=DEFAULT_FPS, help=f"frames per second (default {DEFAULT_FPS:g})")
-    p.add_argument("--still", type=pathlib.Path, help="also write the last frame as a PNG")
-    p.add_argument("--gif", type=pathlib.Path, help="also write a small 320x240 10 fps GIF")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_handler)
+        img = captions.label(img, captions.caption(rec.log, i, None))
+    return _written(png_path, lambda tmp: _ffmpeg().write_image(tmp, img))

@@ -322,7 +322,7 @@ def test_slow_turning_rule_lets_the_tip_settle_beside_an_obstacle():
     ends = {}
     for cap in (True, False):
         t = dataclasses.replace(task, controller={"mfi": {"avoid_turn_cap": cap}})
-        m, _ = run_episode(t, "mfi", seed=4, plant="kinematic", out_dir=None, log_steps=False)
+        m, _ = run_episode(t, "mfi", seed=4, plant="kinematic", out_dir=None)
         ends[cap] = m
     assert ends[True]["status"] == "reached" and ends[True]["collisions"] == 0
     assert ends[False]["status"] == "timeout" and ends[False]["final_error_m"] > 2 * task.tolerance

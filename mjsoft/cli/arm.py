@@ -10,7 +10,7 @@ from mjsoft import kinematics
 from mjsoft.arm import available_arms, load_arm
 
 
-def _show(args) -> int:
+def show(args) -> int:
     arm = load_arm(args.arm)
     start = arm.q_min                                          # the tasks' default start
     straight = np.clip(0.0, arm.q_min, arm.q_max)              # rest length where the limits allow it
@@ -29,7 +29,7 @@ def _show(args) -> int:
     return 0
 
 
-def add_cli(sub) -> None:
+def register(sub) -> None:
     p = sub.add_parser("arm", help="load, check and summarise an arm definition")
     p.add_argument("arm", help=f"shipped name ({', '.join(available_arms())}) or path to a TOML file")
-    p.set_defaults(func=_show)
+    p.set_defaults(func=show)

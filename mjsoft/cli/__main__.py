@@ -1,0 +1,5 @@
+import sys
+
+from mjsoft.cli.main import main
+
+sys.exit(main())

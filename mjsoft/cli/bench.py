@@ -1,0 +1,198 @@
+"""``mjsoft bench kinematics``, ``bench model``, ``bench episode``: speed figures printed by a command, never
+asserted in tests. Ratios are measured in one run, on the same machine, back to back.
+"""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+
+from mjsoft import kinematics as K
+from mjsoft import suite, tasks, validate
+from mjsoft.arm import load_arm
+from mjsoft.cli import argtypes
+from mjsoft.episode import run_episode
+from mjsoft.model import links_or_default
+
+
+def _per_call(fn, repeats: int) -> float:
+    """Best-of-5 mean seconds per call of ``fn()``."""
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / repeats)
+    return best
+
+
+def kinematics(args) -> int:
+    """Tip transform + analytic Jacobian vs the paper's forward-difference Jacobian (sim3)."""
+    arm = load_arm(getattr(args, "arm", None) or "sim3")
+    rng = np.random.default_rng(0)
+    qs = rng.uniform(arm.q_min, arm.q_max, size=(64, arm.n_chambers))
+    state = {"i": 0}
+
+    def analytic():
+        q = qs[state["i"] % 64]
+        state["i"] += 1
+        return K.tip_pose_jacobian(arm, q)
+
+    def finite_difference():
+        q = qs[state["i"] % 64]
+        state["i"] += 1
+        return K.point_transform(arm, q, arm.n_segments, 1.0), K.point_jacobian_fd(arm, q, arm.n_segments, 1.0)
+
+    body = [(arm.n_segments, 1.0)] + K.active_points(arm, 3)
+
+    def controller_points():
+        q = qs[state["i"] % 64]
+        state["i"] += 1
+        return K.points_and_jacobians(arm, q, body)
+
+    n = 300 if getattr(args, "quick", False) else 2000
+    t_an = _per_call(analytic, n)
+    t_fd = _per_call(finite_difference, max(n // 4, 50))
+    t_body = _per_call(controller_points, n)
+    err = max(np.abs(K.point_jacobian(arm, q, arm.n_segments, 1.0)
+                     - K.point_jacobian_fd(arm, q, arm.n_segments, 1.0)).max() for q in qs[:8])
+    print(f"mjsoft bench kinematics  arm={arm.name}  (numpy, one core, best of 5)")
+    print(f"  tip transform + analytic Jacobian        {t_an * 1e6:8.1f} us/call   (target <= 30 us)")
+    print(f"  tip transform + forward-difference J     {t_fd * 1e6:8.1f} us/call")
+    print(f"  speed-up analytic vs finite difference   {t_fd / t_an:8.1f} x      (target >= 5 x)")
+    print(f"  tip + {len(body) - 1} active points, all Jacobians   {t_body * 1e6:8.1f} us/call   (controller step)")
+    print(f"  forward-difference Jacobian error        {err:8.1e} (max abs, delta = 1e-6 m)")
+    return 0
+
+
+def _steps_per_second(physics, seconds: float, rng) -> float:
+    lo, hi = physics.control_limits()
+    n_ctrl = max(1, round(0.02 / physics.model.opt.timestep))   # a new command every 20 ms
+    physics.reset()
+    steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        physics.set_command(rng.uniform(lo, hi))
+        physics.step(n_ctrl)
+        steps += n_ctrl
+        if physics.status != "ok":
+            physics.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def model(args) -> int:
+    """``mjsoft bench model``: steps/s per arm, plant and links per segment, beside the validation error.
+
+    One core (the caller's process); a new random command every 20 ms of simulated time.
+    ``args.quick`` shortens the timing and the validation.
+    """
+    quick = bool(getattr(args, "quick", False))
+    seconds = 0.5 if quick else 2.0
+    samples = 4 if quick else 20
+    rng = np.random.default_rng(0)
+    print("steps/s on this process's core, a new random command every 20 ms of simulated time (the kinematic "
+          "plant updates once per command); tip error: validation, gravity off, seeded random commands")
+    print(f"{'arm':7s} {'plant':10s} {'links':>5s} {'nv':>4s} {'dt ms':>6s} {'steps/s':>9s} {'x real':>7s} "
+          f"{'tip p95 mm':>10s} {'tip p95 %':>9s}  target")
+    for name, target in (("sim3", 10.0), ("proto2", 30.0)):
+        arm = load_arm(name)
+        for plant in ("kinematic", "length", "pressure"):
+            default = links_or_default(None, plant)
+            for n in ((default,) if quick else sorted({4, 5, 6, 10, default})):
+                ph = validate.clear_physics(arm, plant, n, False, "calibrated", None)
+                sps = _steps_per_second(ph, seconds, rng)
+                rt = sps * ph.model.opt.timestep
+                v = validate.run_validation(arm, plant=plant, gravity=False, samples=samples, seed=1,
+                                            links_per_segment=n, physics=ph)
+                tgt = 200.0 if plant == "kinematic" else target
+                mark = "*" if n == default else " "
+                print(f"{name:7s} {plant:10s} {n:4d}{mark} {ph.model.nv:4d} {ph.model.opt.timestep * 1e3:6.1f} "
+                      f"{sps:9.0f} {rt:7.1f} {v['tip_error_mm']['p95']:10.3f} "
+                      f"{v['tip_error_pct_length']['p95']:9.3f}  >= {tgt:g}x {'ok' if rt >= tgt else 'MISS'}",
+                      flush=True)
+    return 0
+
+
+class Tape:
+    """An episode observer that keeps the start state and every control step's ``ctrl``, to replay the same
+    physics steps with bare ``mj_step`` (the same contacts and solver work, none of the Python around it)."""
+
+    def __init__(self):
+        self.start, self.spring, self.ctrl = None, None, []
+
+    def on_reset(self, ts, physics) -> None:
+        m = physics.model.ptr
+        self.start = mujoco.MjData(m)
+        mujoco.mj_copyData(self.start, m, physics.data.ptr)
+        self.spring = m.qpos_spring.copy()
+
+    def on_step(self, ts, physics, action) -> None:
+        self.ctrl.append(physics.data.ctrl.copy())
+
+    def replay(self, model, n_sub: int) -> float:
+        """Seconds of bare ``mj_step`` over the taped steps (``model`` restored afterwards)."""
+        spring = model.qpos_spring.copy()
+        model.qpos_spring[:] = self.spring
+        t_raw = 0.0
+        for ctrl in self.ctrl:
+            self.start.ctrl[:] = ctrl
+            t1 = time.perf_counter()
+            mujoco.mj_step(model, self.start, n_sub)
+            t_raw += time.perf_counter() - t1
+        model.qpos_spring[:] = spring
+        return t_raw
+
+
+def episode(args) -> int:
+    """Closed-loop episode cost vs the raw mj_step time of the same physics steps (one run)."""
+    quick = getattr(args, "quick", False)
+    links = getattr(args, "links", None)      # the dynamic plants' links per segment (None: the default)
+    rows = []
+    for task_name, plant in (("plane", "length"), ("plane", "kinematic"), ("prototype", "pressure")):
+        task = tasks.load_task(task_name).with_plant(plant)
+        env = suite.make_environment(task, random=0, time_limit=2.0 if quick else 6.0,
+                                     links_per_segment=None if plant == "kinematic" else links)
+        tape = Tape()
+        t0 = time.perf_counter()
+        m, _ = run_episode(task, "mfi", env=env, out_dir=None, observers=[tape])
+        t_episode = time.perf_counter() - t0
+        n_sub = env._n_sub_steps
+        n_phys = m["steps"] * n_sub
+        physics = env.physics
+        if plant == "kinematic":
+            # The kinematic plant's "physics step": write joints, mj_kinematics (no dynamics to replay).
+            t1 = time.perf_counter()
+            for _ in range(n_phys):
+                physics.step()
+            t_raw = time.perf_counter() - t1
+        else:
+            t_raw = tape.replay(physics.model.ptr, n_sub)
+        rows.append((task_name, plant, m["steps"], n_phys, t_episode, t_raw, m["controller_us_per_step"]))
+    print("mjsoft bench episode  (MFI, one core; episode = env.step + policy + metrics; raw = bare mj_step "
+          f"replay of the same steps; links per segment: {links or 'default'})")
+    print(f"{'task':10}{'plant':10}{'ctrl steps':>11}{'phys steps':>11}{'episode s':>10}{'mj_step s':>10}"
+          f"{'ratio':>7}   per control step, us: {'raw':>6}{'policy':>7}{'rest':>6}{'x real time':>12}")
+    for name, plant, n, nphys, te, tr, us in rows:
+        sim_t = n * tasks.load_task(name).control_dt
+        raw_us = 1e6 * tr / n
+        rest_us = 1e6 * te / n - raw_us - us
+        print(f"{name:10}{plant:10}{n:>11}{nphys:>11}{te:>10.2f}{tr:>10.2f}{te / tr:>7.2f}   {'':21}{raw_us:>6.0f}"
+              f"{us:>7.0f}{rest_us:>6.0f}{sim_t / te:>12.1f}")
+    print("rest = environment (observation, sensing, health checks) and the episode's metrics")
+    print("target: episode <= 2.0 x raw mj_step time of the same physics steps (sim3, length plant)")
+    return 0
+
+
+_TARGETS = {"kinematics": kinematics, "model": model, "episode": episode}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="print speed figures (kinematics, model, episode)")
+    p.add_argument("target", choices=sorted(_TARGETS))
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
+    p.add_argument("--arm", default=None, help="arm for the kinematics benchmark (default sim3)")
+    p.add_argument("--links", type=argtypes.links_per_segment, default=None,
+                   help="episode: links per segment of the dynamic plants (default the model's)")
+    p.set_defaults(func=lambda args: _TARGETS[args.target](args))
