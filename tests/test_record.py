@@ -6,16 +6,8 @@ import numpy as np
 import pytest
 
 from mjsoft.errors import MjsoftError
-from mjsoft.record import (
-    LOG_FIELDS,
-    REQUIRED_FILES,
-    RecordWriter,
-    StepLog,
-    default_name,
-    load_record,
-    remove_stale_temporaries,
-    versions,
-)
+from mjsoft.record import REQUIRED_FILES, RecordWriter, default_name, load_record, remove_stale_temporaries, versions
+from mjsoft.steplog import LOG_FIELDS, StepLog
 
 N, S, NQ = 6, 3, 4
 
@@ -54,6 +46,7 @@ def test_steplog_stacks_rows_with_dtypes():
     assert a["q_command"].shape == (4, N) and a["sensed_points"].shape == (4, S, 3)
     assert a["status"].dtype == np.int8 and a["sensed_valid"].dtype == np.bool_
     assert a["goal"].dtype == np.float64 and a["goal"].shape == (3,)
+    assert a["qpos"].dtype == np.float32 and a["time"].dtype == np.float64
     log.reset()
     assert len(log) == 0 and log.arrays() == {}
 
@@ -96,7 +89,8 @@ def test_versions_and_default_name():
     v = versions()
     assert {"mjsoft", "mujoco", "numpy", "python"} <= set(v)
     name = default_name("planar wall", "mfi")
-    assert name.endswith("_planar-wall_mfi") and "/" not in name
+    assert name.startswith("planar-wall-mfi-2") and "/" not in name
+    assert default_name("plane", "mfi", "length", "s0007", stamp=False) == "plane-mfi-length-s0007"
 
 
 @pytest.mark.parametrize("exc", [RuntimeError("solver blew up"), KeyboardInterrupt()])
@@ -225,3 +219,27 @@ def test_writer_must_be_open(tmp_path):
         w.write_params({})
     with pytest.raises(MjsoftError):
         RecordWriter(tmp_path, "../escape")
+
+
+def test_summary_record_has_no_log_and_loads_without_one(tmp_path):
+    with RecordWriter(tmp_path, "summary", steps=False) as rec:
+        rec.write_task("name = 'demo'\n")
+        rec.write_params({})
+        rec.write_metrics({"status": "timeout"})
+    assert not (rec.path / "log.npz").exists()
+    with pytest.raises(MjsoftError, match="log.npz"):
+        load_record(rec.path)
+    r = load_record(rec.path, steps=False)
+    assert r.n_steps == 0 and r.metrics["status"] == "timeout" and r.model_file is None
+
+
+def test_model_file_is_kept_and_not_media(tmp_path):
+    with RecordWriter(tmp_path, "m") as rec:
+        rec.write_task("name = 'demo'\n")
+        rec.log.set_static(goal=[0, 0, 0])
+        rec.log.append(**step(0))
+        rec.write_model("<mujoco/>")
+        with pytest.raises(ValueError):
+            rec.file("model.xml")
+    r = load_record(rec.path)
+    assert r.model_file.read_text() == "<mujoco/>" and r.media == []

@@ -1,4 +1,4 @@
-"""Offscreen rendering of records: frame sampling, labels, videos, stills, GIFs, the CLI.
+"""Offscreen rendering of records: frame sampling, labels, videos, stills, GIFs, the CLI, model.xml.
 
 Rendering tests skip cleanly where no offscreen OpenGL context can be made.
 """
@@ -9,7 +9,8 @@ import os
 import numpy as np
 import pytest
 
-from mjsoft import render
+from mjsoft import captions, render
+from mjsoft.cli import render as render_cli
 from mjsoft.errors import MjsoftError
 from mjsoft.record import RecordWriter, load_record
 
@@ -89,15 +90,15 @@ def test_frame_indices_sample_the_log_in_real_time():
 
 
 def test_parse_size():
-    assert render.parse_size("640x480") == (640, 480)
+    assert render_cli.parse_size("640x480") == (640, 480)
     for bad in ("640", "0x10", "axb"):
         with pytest.raises(MjsoftError, match="size"):
-            render.parse_size(bad)
+            render_cli.parse_size(bad)
 
 
 def test_label_draws_text_in_the_corner():
     frame = np.full((48, 64, 3), 128, np.uint8)
-    out = render.label(frame, ["MFI", "t = 1.00 s"])
+    out = captions.label(frame, ["MFI", "t = 1.00 s"])
     assert out.shape == frame.shape and out.dtype == np.uint8
     assert (out[:24] != 128).any() and (out[32:] == 128).all()  # two lines at the top, nothing below
     assert (frame == 128).all()  # input untouched
@@ -164,10 +165,8 @@ def test_still_and_gif(tmp_path, model):
     rec = make_record(tmp_path, model)
     png = render.still(rec, tmp_path / "still.png", model=model, size=(64, 48))
     assert mediapy.read_image(png).shape[:2] == (48, 64)
-    gif = render.gif(rec, tmp_path / "a.gif", model=model, size=(32, 24), fps=5, progress=False)
+    gif = render.render_record(rec, tmp_path / "a.gif", model=model, size=(32, 24), fps=5, progress=False)
     assert gif.stat().st_size > 0 and gif.read_bytes()[:3] == b"GIF"
-    with pytest.raises(MjsoftError, match="gif"):
-        render.gif(rec, tmp_path / "a.mp4", model=model)
 
 
 @needs_gl
@@ -186,7 +185,7 @@ def test_bad_camera_size_or_model_is_a_user_error(tmp_path, model):
 
 def _cli(argv):
     parser = argparse.ArgumentParser()
-    render.add_cli(parser.add_subparsers())
+    render_cli.register(parser.add_subparsers())
     args = parser.parse_args(argv)
     return args.func(args)
 
@@ -210,7 +209,7 @@ def _shipped_task():
 
 
 @needs_gl
-def test_cli_rebuilds_the_model_from_the_task(tmp_path, capsys):
+def test_cli_rebuilds_the_model_of_an_older_record_from_its_task(tmp_path, capsys):
     found = _shipped_task()
     if found is None:
         pytest.skip("no shipped task or model builder yet")
@@ -280,3 +279,24 @@ def test_outputs_are_checked_before_rendering(tmp_path, model):
         with pytest.raises(MjsoftError, match=words):
             _cli(["render", str(rec), "--quiet", *argv])
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["afile", rec.name])
+
+
+@needs_gl
+def test_cli_renders_a_record_whose_task_is_gone(tmp_path, capsys):
+    """The record's model.xml is all rendering needs: the task file it ran from is deleted and the
+    record's own task.toml no longer parses."""
+    import dataclasses
+
+    from mjsoft import tasks
+    from mjsoft.episode import run_episode
+
+    task_file = tmp_path / "mine.toml"
+    task_file.write_text(dataclasses.replace(tasks.load_task("plane"), duration=0.3).to_toml())
+    _, path = run_episode(tasks.load_task(task_file), "mfi", seed=1, out_dir=tmp_path, name="rec")
+    task_file.unlink()
+    (path / "task.toml").write_text("# not a task any more\n")
+    video = tmp_path / "rec.mp4"
+    assert _cli(["render", str(path), "--video", str(video), "--size", "64x48", "--fps", "10", "--quiet",
+                 "--still", str(tmp_path / "s.png")]) == 0
+    assert read_video(video)[1].shape == (4, 48, 64, 3)   # 0.3 s at 10 fps: frames at 0, 0.1, 0.2, 0.3 s
+    assert (tmp_path / "s.png").stat().st_size > 0

@@ -8,12 +8,12 @@ from mjsoft import load_arm
 from mjsoft.cli import main
 from mjsoft.validate import run_validation
 
-KEYS = {"arm", "mode", "gravity", "samples", "tip_error_mm", "tip_error_pct_length"}
+KEYS = {"arm", "plant", "gravity", "samples", "tip_error_mm", "tip_error_pct_length"}
 
 
 @pytest.mark.parametrize("name", ["sim3", "proto2"])
 def test_length_plant_within_one_percent(name):
-    r = run_validation(load_arm(name), mode="length", gravity=False, samples=4, seed=7)
+    r = run_validation(load_arm(name), plant="length", gravity=False, samples=4, seed=7)
     assert KEYS <= set(r)
     assert set(r["tip_error_mm"]) == {"mean", "p95", "max"}
     assert r["diverged"] == 0 and r["unsettled"] == 0
@@ -22,22 +22,22 @@ def test_length_plant_within_one_percent(name):
     assert len(r["segment_end_error_mm"]) == load_arm(name).n_segments
 
 
-def test_kinematic_mode_and_pressure_map_choice():
-    r = run_validation("proto2", mode="kinematic", samples=5, seed=0)
+def test_kinematic_plant_and_pressure_map_choice():
+    r = run_validation("proto2", plant="kinematic", samples=5, seed=0)
     assert r["tip_error_pct_length"]["max"] < 0.5
-    p = run_validation("proto2", mode="pressure", samples=2, seed=0, pressure_map="paper")
-    c = run_validation("proto2", mode="pressure", samples=2, seed=0, pressure_map="calibrated")
+    p = run_validation("proto2", plant="pressure", samples=2, seed=0, pressure_map="paper")
+    c = run_validation("proto2", plant="pressure", samples=2, seed=0, pressure_map="calibrated")
     assert p["pressure_map"] == "paper" and c["pressure_map"] == "calibrated"
     assert c["tip_error_mm"]["mean"] < p["tip_error_mm"]["mean"]
 
 
 def test_cli_json_and_plot(tmp_path, capsys):
     js, png = tmp_path / "v.json", tmp_path / "v.png"
-    assert main(["validate", "--arm", "proto2", "--samples", "2", "--gravity", "on", "--json", str(js),
-                 "--plot", str(png)]) == 0
+    assert main(["validate", "--arm", "proto2", "--plant", "length", "--samples", "2", "--gravity", "on",
+                 "--json", str(js), "--plot", str(png)]) == 0
     data = json.loads(js.read_text())
     assert KEYS <= set(data)
-    assert data["gravity"] is True and "sag" in data
+    assert data["gravity"] is True and "sag" in data and data["plant"] == "length"
     assert png.stat().st_size > 10_000
     assert "tip error" in capsys.readouterr().out
 

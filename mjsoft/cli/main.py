@@ -37,22 +37,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        try:
+            return _run(argv)
+        finally:
+            sys.stdout.flush()  # a closed pipe shows here, not in Python's flush at exit
+    except BrokenPipeError:
+        # The reader went away (``| head``): say nothing, and keep the exit-time flush quiet.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141              # 128 + SIGPIPE, as for a program the signal ends
+
+
+def _run(argv) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
-        code = int(args.func(args) or 0)
-        sys.stdout.flush()     # a closed pipe shows here, inside the handler below, not at exit
-        return code
+        return int(args.func(args) or 0)
     except MjsoftError as err:
         print(f"mjsoft {args.command}: error: {err}", file=sys.stderr)
         return 2
-    except BrokenPipeError:
-        # The reader went away (``| head``): say nothing, and keep Python's exit-time flush quiet.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141             # 128 + SIGPIPE, as a program killed by the signal
     except KeyboardInterrupt:
         print(f"mjsoft {args.command}: interrupted", file=sys.stderr)
         return 130
