@@ -80,13 +80,20 @@ class EpisodeMetrics:
         else:
             self.code = steplog.RUNNING
 
-    def status(self, physics) -> str:
-        """How the episode ended."""
-        if physics.status != "ok":
-            return "diverged"
-        if self.collisions:
-            return "collision"
-        return "reached" if self._env_task.reached_time is not None else "timeout"
+    def summary(self, task, controller: str, seed: int, physics, ctrl_s: float) -> dict:
+        """The episode's metrics (``ctrl_s``: seconds spent in the policy)."""
+        env_task, n_steps = self._env_task, int(round(physics.data.time / task.control_dt))
+        reached = env_task.reached_time
+        status = "diverged" if physics.status != "ok" else "collision" if self.collisions else \
+            "reached" if reached is not None else "timeout"
+        return {
+            "task": task.name, "controller": controller, "plant": task.plant, "seed": seed, "status": status,
+            "reached": reached is not None, "time_to_goal_s": reached, "final_error_m": env_task.goal_distance(physics),
+            "min_clearance_m": None if math.isinf(self.clearance) else self.clearance,
+            "collisions": self.collisions, "path_length_m": self.path, "max_actuator_violation_m": self.violation,
+            "steps": n_steps, "sim_time_s": float(physics.data.time),
+            "controller_us_per_step": 1e6 * ctrl_s / max(n_steps, 1),
+        }
 
 
 class StepRecorder:
@@ -146,17 +153,21 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
         env = suite.make_environment(task, random=seed)
     else:
         env.task.random.seed(seed)
-    policy, physics = make_policy(controller, task), env.physics
-    metrics = EpisodeMetrics(task.arm, env.task)
+    policy, physics, metrics = make_policy(controller, task), env.physics, EpisodeMetrics(task.arm, env.task)
     writer = None if out_dir is None or log == "none" else record.RecordWriter(
         out_dir, name or record_name(task.name, controller, task.plant, seed), steps=log == "full")
-    watch = [metrics] + ([StepRecorder(writer.log, task.arm, env.task, task.control_dt, metrics)]
-                         if writer is not None and log == "full" else []) + list(observers)
+    watch = [metrics, *([StepRecorder(writer.log, task.arm, env.task, task.control_dt, metrics)]
+                        if writer is not None and log == "full" else []), *observers]
     with writer or contextlib.nullcontext():
         ts = env.reset()
         policy.reset()
         if writer is not None:
-            _write_start(writer, env, task, controller, seed, policy, params)
+            writer.write_task(env.task.sampled)
+            writer.write_params({"controller": controller, "seed": seed, "plant": task.plant,
+                                 "controller_params": dataclasses.asdict(policy.params),
+                                 "control_dt": task.control_dt, "physics_timestep": physics.timestep(),
+                                 "n_sub_steps": env._n_sub_steps, "links_per_segment": physics.links_per_segment,
+                                 **(params or {})})
         for o in watch:
             o.on_reset(ts, physics)
         ctrl_s = 0.0
@@ -167,38 +178,14 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
             ts = env.step(action)
             for o in watch:
                 o.on_step(ts, physics, action)
-        m = _summary(task, controller, seed, env, metrics, ctrl_s)
+        m = metrics.summary(task, controller, seed, physics, ctrl_s)
+        if writer is not None and log == "full":
+            if len(writer.log) > 1:  # the last row carries how the episode ended (time limit: "timeout")
+                writer.log.amend_last(status=_STATUS_CODES[m["status"]])
+            writer.write_model(model_xml(env.task.sampled, physics))
         if writer is not None:
-            if log == "full":
-                if len(writer.log) > 1:  # the last row carries how the episode ended (time limit: "timeout")
-                    writer.log.amend_last(status=_STATUS_CODES[m["status"]])
-                writer.write_model(model_xml(env.task.sampled, physics))
             writer.write_metrics(m)
     return m, (writer.path if writer is not None else None)
-
-
-def _summary(task, controller, seed, env, metrics: EpisodeMetrics, ctrl_s: float) -> dict:
-    physics = env.physics
-    n_steps = int(round(physics.data.time / task.control_dt))
-    reached_time = env.task.reached_time
-    return {
-        "task": task.name, "controller": controller, "plant": task.plant, "seed": seed,
-        "status": metrics.status(physics), "reached": reached_time is not None, "time_to_goal_s": reached_time,
-        "final_error_m": env.task.goal_distance(physics),
-        "min_clearance_m": None if math.isinf(metrics.clearance) else metrics.clearance,
-        "collisions": metrics.collisions, "path_length_m": metrics.path,
-        "max_actuator_violation_m": metrics.violation, "steps": n_steps,
-        "sim_time_s": float(physics.data.time), "controller_us_per_step": 1e6 * ctrl_s / max(n_steps, 1),
-    }
-
-
-def _write_start(writer, env, task, controller, seed, policy, params) -> None:
-    physics = env.physics
-    writer.write_task(env.task.sampled)
-    writer.write_params({"controller": controller, "seed": seed, "plant": task.plant,
-                         "controller_params": dataclasses.asdict(policy.params), "control_dt": task.control_dt,
-                         "physics_timestep": physics.timestep(), "n_sub_steps": env._n_sub_steps,
-                         "links_per_segment": physics.links_per_segment, **(params or {})})
 
 
 def model_xml(sampled: tasks.Task, physics) -> str:

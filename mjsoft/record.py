@@ -234,12 +234,6 @@ class RecordWriter:
         """Write ``model.xml``, the compiled model as MJCF (``MjSpec.to_xml()``)."""
         return _atomic_write_bytes(self._require_open() / MODEL_FILE, xml.encode())
 
-    def file(self, name: str) -> pathlib.Path:
-        """Path for a media file inside the record (write it to a temporary name and ``os.replace``)."""
-        if "/" in name or name.startswith(".") or name in (*REQUIRED_FILES, MODEL_FILE):
-            raise ValueError(f"invalid media file name {name!r}")
-        return self._require_open() / name
-
 
 # ---------------------------------------------------------------------------------------------- loading
 
@@ -273,19 +267,20 @@ class Record:
         path = self.path / MODEL_FILE
         return path if path.is_file() else None
 
-    @property
-    def media(self) -> list[pathlib.Path]:
-        """Files beyond the required ones (videos, images)."""
-        return sorted(p for p in self.path.iterdir()
-                      if p.is_file() and p.name not in (*REQUIRED_FILES, MODEL_FILE) and not p.name.startswith("."))
+
+def _read_text(path: pathlib.Path) -> str:
+    try:
+        return path.read_text()
+    except FileNotFoundError:
+        raise MjsoftError("missing from the record", file=str(path)) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise MjsoftError(f"unreadable ({err})", file=str(path)) from None
 
 
 def _read_json(path: pathlib.Path) -> dict:
     try:
-        obj = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise MjsoftError("missing from the record", file=str(path)) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        obj = json.loads(_read_text(path))
+    except json.JSONDecodeError as err:
         raise MjsoftError(f"corrupt JSON ({err})", file=str(path)) from None
     if not isinstance(obj, dict):
         raise MjsoftError(f"must hold a JSON object, got {type(obj).__name__}", file=str(path))
@@ -312,13 +307,7 @@ def load_record(path: str | os.PathLike, *, steps: bool = True) -> Record:
     path = pathlib.Path(path)
     if not path.is_dir():
         raise MjsoftError("not a record folder (no such directory)", file=str(path))
-    task = path / "task.toml"
-    try:
-        task_toml = task.read_text()
-    except FileNotFoundError:
-        raise MjsoftError("missing from the record", file=str(task)) from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise MjsoftError(f"unreadable ({err})", file=str(task)) from None
+    task_toml = _read_text(path / "task.toml")
     metrics = _read_json(path / "metrics.json")
     if "status" not in metrics:
         raise MjsoftError("has no 'status'", file=str(path / "metrics.json"), key="status")

@@ -70,7 +70,7 @@ def test_complete_record_round_trip(tmp_path):
     assert sorted(p.name for p in rec.path.iterdir()) == sorted(REQUIRED_FILES)
     assert no_temporaries(tmp_path) and no_temporaries(rec.path)
     r = load_record(rec.path)
-    assert not r.partial and r.n_steps == 5 and r.media == []
+    assert not r.partial and r.n_steps == 5
     assert r.metrics == {"status": "reached", "time_to_goal": 0.04}
     assert r.params == {"policy": "mfi", "seed": 3, "gain": 0.5}
     assert r.task_toml == "name = 'demo'\n"
@@ -233,13 +233,11 @@ def test_summary_record_has_no_log_and_loads_without_one(tmp_path):
     assert r.n_steps == 0 and r.metrics["status"] == "timeout" and r.model_file is None
 
 
-def test_model_file_is_kept_and_not_media(tmp_path):
+def test_model_file_is_kept(tmp_path):
     with RecordWriter(tmp_path, "m") as rec:
         rec.write_task("name = 'demo'\n")
         rec.log.set_static(goal=[0, 0, 0])
         rec.log.append(**step(0))
         rec.write_model("<mujoco/>")
-        with pytest.raises(ValueError):
-            rec.file("model.xml")
     r = load_record(rec.path)
-    assert r.model_file.read_text() == "<mujoco/>" and r.media == []
+    assert r.model_file.read_text() == "<mujoco/>"

@@ -17,13 +17,13 @@ from mjsoft.episode import run_episode
 from mjsoft.model import links_or_default
 
 
-def _per_call(fn, repeats: int) -> float:
-    """Best-of-5 mean seconds per call of ``fn()``."""
+def _per_call(fn, qs, repeats: int) -> float:
+    """Best-of-5 mean seconds per call of ``fn(q)``, q cycling through the rows of ``qs``."""
     best = float("inf")
     for _ in range(5):
         t0 = time.perf_counter()
-        for _ in range(repeats):
-            fn()
+        for i in range(repeats):
+            fn(qs[i % len(qs)])
         best = min(best, (time.perf_counter() - t0) / repeats)
     return best
 
@@ -31,31 +31,13 @@ def _per_call(fn, repeats: int) -> float:
 def kinematics(args) -> int:
     """Tip transform + analytic Jacobian vs the paper's forward-difference Jacobian (sim3)."""
     arm = load_arm(getattr(args, "arm", None) or "sim3")
-    rng = np.random.default_rng(0)
-    qs = rng.uniform(arm.q_min, arm.q_max, size=(64, arm.n_chambers))
-    state = {"i": 0}
-
-    def analytic():
-        q = qs[state["i"] % 64]
-        state["i"] += 1
-        return K.tip_pose_jacobian(arm, q)
-
-    def finite_difference():
-        q = qs[state["i"] % 64]
-        state["i"] += 1
-        return K.point_transform(arm, q, arm.n_segments, 1.0), K.point_jacobian_fd(arm, q, arm.n_segments, 1.0)
-
-    body = [(arm.n_segments, 1.0)] + K.active_points(arm, 3)
-
-    def controller_points():
-        q = qs[state["i"] % 64]
-        state["i"] += 1
-        return K.points_and_jacobians(arm, q, body)
-
+    qs = np.random.default_rng(0).uniform(arm.q_min, arm.q_max, size=(64, arm.n_chambers))
+    tip, body = (arm.n_segments, 1.0), [(arm.n_segments, 1.0)] + K.active_points(arm, 3)
     n = 300 if getattr(args, "quick", False) else 2000
-    t_an = _per_call(analytic, n)
-    t_fd = _per_call(finite_difference, max(n // 4, 50))
-    t_body = _per_call(controller_points, n)
+    t_an = _per_call(lambda q: K.tip_pose_jacobian(arm, q), qs, n)
+    t_fd = _per_call(lambda q: (K.point_transform(arm, q, *tip), K.point_jacobian_fd(arm, q, *tip)), qs,
+                     max(n // 4, 50))
+    t_body = _per_call(lambda q: K.points_and_jacobians(arm, q, body), qs, n)
     err = max(np.abs(K.point_jacobian(arm, q, arm.n_segments, 1.0)
                      - K.point_jacobian_fd(arm, q, arm.n_segments, 1.0)).max() for q in qs[:8])
     print(f"mjsoft bench kinematics  arm={arm.name}  (numpy, one core, best of 5)")

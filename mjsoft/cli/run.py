@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import pathlib
 import sys
 import tempfile
@@ -39,20 +40,14 @@ def _check_outputs(args, video_logs: tuple[str | None, ...]) -> None:
     argtypes.check_output_file(out / "x", "--out")
 
 
-class _OutputsAfter:
+@contextlib.contextmanager
+def _outputs_after(kept):
     """Outputs written after a run: a file-system failure there is one line, and the record stays."""
-
-    def __init__(self, kept):
-        self.kept = kept
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, err, tb):
-        if kind is not None and issubclass(kind, OSError):
-            raise MjsoftError(f"cannot write {err.filename or 'an output'} ({err.strerror}); the run's record "
-                              f"is kept in {self.kept}") from None
-        return False
+    try:
+        yield
+    except OSError as err:
+        raise MjsoftError(f"cannot write {err.filename or 'an output'} ({err.strerror}); the run's record "
+                          f"is kept in {kept}") from None
 
 
 def run(args) -> int:
@@ -66,7 +61,7 @@ def run(args) -> int:
         print(episode.summary_line(m))
         if path is not None and out == args.out:
             print(f"record: {path}")
-        with _OutputsAfter(path):
+        with _outputs_after(path):
             if args.json:
                 record.write_json(args.json, m)
             video = _media(args, path)
@@ -86,7 +81,7 @@ def compare(args) -> int:
         figs = plots.plot_comparison({"MFI": recs["mfi"], "APF": recs["apf"]}, folder / "comparison",
                                      title=f"{task.name} ({summary['plant']} plant), seed {args.first_seed}")
         print(f"plots: {', '.join(str(f) for f in figs)}")
-    with _OutputsAfter(folder):
+    with _outputs_after(folder):
         if args.json:
             record.write_json(args.json, summary)
         video = _media(args, recs["mfi"], recs["apf"]) if len(recs) == 2 else None
