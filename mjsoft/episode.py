@@ -212,7 +212,8 @@ def compare(task: tasks.Task, seeds: int = 20, *, first_seed: int = 0, plant: st
     """MFI and APF on the seeds ``first_seed .. first_seed + seeds - 1``.
 
     ``log`` is each record's level (:data:`LOG_LEVELS`); None: "full" for the first seed (what the plots
-    and videos are made from) and "summary" for the others. Returns (summary dict, compare folder).
+    and videos are made from) and "summary" for the others. Returns (summary dict, compare folder; None
+    with ``log="none"``: nothing is written).
     """
     from tqdm import tqdm
 
@@ -224,8 +225,7 @@ def compare(task: tasks.Task, seeds: int = 20, *, first_seed: int = 0, plant: st
     if first_seed + seeds - 1 > MAX_SEED:
         raise MjsoftError(f"the last seed {first_seed + seeds - 1} is above 2**31 - 1", key="seeds")
     task = task.with_plant(plant)
-    folder = pathlib.Path(out_dir) / record.default_name("compare", task.name, task.plant)
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = None if log == "none" else pathlib.Path(out_dir) / record.default_name("compare", task.name, task.plant)
     runs: dict[str, list] = {c: [] for c in CONTROLLERS}
     env = suite.make_environment(task, random=first_seed)
     bar = tqdm(total=2 * seeds, desc=f"compare {task.name} ({task.plant})", unit="run", disable=not progress,
@@ -245,7 +245,8 @@ def compare(task: tasks.Task, seeds: int = 20, *, first_seed: int = 0, plant: st
     table = {c: _aggregate(runs[c]) for c in CONTROLLERS}
     summary = {"task": task.name, "plant": task.plant, "seeds": seeds, "first_seed": first_seed, "table": table,
                "runs": runs, "records": {c: str(p) for c, p in paths.items() if p is not None}}
-    record.write_json(folder / "compare.json", summary)
+    if folder is not None:
+        record.write_json(folder / "compare.json", summary)
     return summary, folder
 
 

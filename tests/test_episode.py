@@ -79,7 +79,7 @@ def test_a_seed_gives_the_same_metrics_in_a_range_as_alone(tmp_path):
     task = _short("plane", 0.5).with_plant("kinematic")
     ranged, _ = compare(task, 2, first_seed=3, out_dir=tmp_path, progress=False, log="none")
     alone, path = run_episode(task, "apf", seed=4, out_dir=tmp_path, log="none")
-    assert path is None and [p.name for p in tmp_path.iterdir() if p.is_dir()][0].startswith("compare-")
+    assert path is None and list(tmp_path.iterdir()) == []   # --log none writes nothing
     for m in (alone, ranged["runs"]["apf"][1]):
         m.pop("controller_us_per_step")
     assert alone == ranged["runs"]["apf"][1]

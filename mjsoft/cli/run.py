@@ -87,7 +87,8 @@ def compare(args) -> int:
         video = _media(args, recs["mfi"], recs["apf"]) if len(recs) == 2 else None
     if video:
         print(f"video: {video}")
-    print(f"records: {folder}")
+    if folder is not None:
+        print(f"records: {folder}")
     return 0
 
 
