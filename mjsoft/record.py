@@ -292,7 +292,8 @@ def _read_log(path: pathlib.Path) -> dict[str, np.ndarray]:
         with np.load(path, allow_pickle=False) as npz:
             log = {k: npz[k] for k in npz.files}
     except FileNotFoundError:
-        raise MjsoftError("missing from the record", file=str(path)) from None
+        raise MjsoftError("missing from the record (a --log summary record keeps no per-step log)",
+                          file=str(path)) from None
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
         raise MjsoftError(f"corrupt log ({err})", file=str(path)) from None
     check_log(log, file=str(path))
