@@ -8,7 +8,9 @@ own renderer: importing a renderer module is not enough (dm_control's OSMesa mod
 libOSMesa and fails only at the first context):
 
 1. ``MUJOCO_GL`` set by the user: kept as it is;
-2. otherwise ``egl`` (headless, GPU or Mesa llvmpipe), else ``osmesa`` (libosmesa6), else
+2. a display (``DISPLAY`` or ``WAYLAND_DISPLAY`` set): ``glfw``, so MuJoCo's interactive viewer works,
+   when a hidden window can be made there;
+3. otherwise ``egl`` (headless, GPU or Mesa llvmpipe), else ``osmesa`` (libosmesa6), else
    ``disable``: simulation works, rendering reports one clear error.
 
 The probe costs about 0.3 s per backend and runs once per process, only when ``MUJOCO_GL`` is unset.
@@ -20,16 +22,20 @@ import os
 import subprocess
 import sys
 
-BACKENDS = ("egl", "osmesa")
+BACKENDS = ("glfw", "egl", "osmesa")
 # Creates a context of the named backend and frees it; prints the backend dm_control took.
 _PROBE = "from dm_control import _render; _render.Renderer(8, 8).free(); print(_render.BACKEND)"
 
 
 def probe(backend: str, env: dict | None = None) -> bool:
-    """Whether dm_control can create a ``backend`` context (``egl`` | ``osmesa``), in a subprocess."""
+    """Whether dm_control can create a ``backend`` context (``glfw`` | ``egl`` | ``osmesa``), in a subprocess."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    env = dict(os.environ if env is None else env, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+    env = dict(os.environ if env is None else env, MUJOCO_GL=backend)
+    if backend == "glfw":
+        env.pop("PYOPENGL_PLATFORM", None)   # PyOpenGL's own (GLX / Wayland) binding for a window
+    else:
+        env["PYOPENGL_PLATFORM"] = backend
     try:
         proc = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=60)
     except (OSError, subprocess.TimeoutExpired):
@@ -45,7 +51,8 @@ def choose_backend() -> str:
     current = os.environ.get("MUJOCO_GL")
     if current is not None or "mujoco" in sys.modules or "dm_control" in sys.modules:
         return current or ""
-    for backend in BACKENDS:
+    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    for backend in BACKENDS if display else BACKENDS[1:]:
         if probe(backend):
             os.environ["MUJOCO_GL"] = backend
             return backend

@@ -154,7 +154,7 @@ def view_task(task, controller: str = "mfi", plant: str | None = None, seed: int
         {"steps", "sim_time_s", "goal_distance_m", "reached_time_s", "status"} when the run stops.
     """
     from mjsoft import episode, suite, tasks
-    from mjsoft.argtypes import MAX_SEED
+    from mjsoft.episode import MAX_SEED
 
     _require_display()
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
@@ -186,9 +186,9 @@ def _record_model(rec) -> mujoco.MjModel:
     xml = pathlib.Path(rec.path) / "model.xml"
     if xml.is_file():
         return mujoco.MjModel.from_xml_path(str(xml))
-    from mjsoft.render import model_for_record
+    from mjsoft.render import record_model
 
-    return model_for_record(rec)
+    return record_model(rec)
 
 
 def view_record(path, *, duration: float | None = None, max_steps: int | None = None, speed: float = 1.0) -> dict:

@@ -15,7 +15,8 @@ import time
 import numpy as np
 import pytest
 
-from mjsoft import episode, suite, tasks, view_cli
+from mjsoft import episode, suite, tasks
+from mjsoft.cli import view as view_cli
 from mjsoft.errors import MjsoftError
 
 needs_xvfb = pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb is not installed (apt-get install xvfb)")
@@ -85,7 +86,7 @@ def test_view_record_replays_the_logged_rows(display, tmp_path):
 
 @needs_xvfb
 def test_mjsoft_view_command(display):
-    code = ("import argparse, sys; from mjsoft import view_cli\n"
+    code = ("import argparse, sys; from mjsoft.cli import view as view_cli\n"
             "p = argparse.ArgumentParser(prog='mjsoft'); view_cli.register(p.add_subparsers(dest='command'))\n"
             "args = p.parse_args(['view', 'plane', '--plant', 'kinematic', '--duration', '0.2', '--speed', '4'])\n"
             "sys.exit(args.func(args))")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import pathlib
 
-from mjsoft import argtypes
+from mjsoft.cli import argtypes
 from mjsoft.episode import CONTROLLERS
 from mjsoft.tasks import PLANTS
 
