@@ -79,7 +79,8 @@ def classify(ep: dict) -> str | None:
 
 
 class TipTrail:
-    """An ``on_step`` hook for :func:`mjsoft.episode.run_episode` that keeps what :func:`classify` needs
+    """An observer for :func:`mjsoft.episode.run_episode` (``observers=(trail,)``) that keeps what
+    :func:`classify` needs
     without the per-step log: the first tip position and the last ``window`` s of them.
 
     ``fields(goal)`` gives the result keys ``tip``, ``time``, ``goal`` and ``straight_line_m``.
@@ -89,7 +90,12 @@ class TipTrail:
         self.first = None
         self._rows: collections.deque = collections.deque(maxlen=int(round(window / control_dt)) + 2)
 
-    def __call__(self, physics) -> None:
+    def on_reset(self, ts, physics) -> None:
+        self.first = None
+        self._rows.clear()
+        self.on_step(ts, physics, None)
+
+    def on_step(self, ts, physics, action) -> None:
         tip = np.array(physics.tip_position(), dtype=float)
         if self.first is None:
             self.first = tip

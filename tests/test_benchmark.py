@@ -125,7 +125,7 @@ def test_a_closed_loop_episode_feeds_the_statistics():
     data["duration"] = 6.0
     task = tasks.task_from_dict(data)
     trail = benchmark.TipTrail(task.control_dt)
-    m, _ = run_episode(task, "mfi", seed=3, out_dir=None, log_steps=False, on_step=trail)
+    m, _ = run_episode(task, "mfi", seed=3, out_dir=None, log="none", observers=(trail,))
     ep = {"family": "clutter", **m, **trail.fields(task.goal)}
     assert ep["straight_line_m"] == pytest.approx(np.linalg.norm(np.subtract(task.goal, (0, 0, 0.45))), abs=1e-6)
     assert ep["time"][-1] == pytest.approx(6.0) and ep["time"][-1] - ep["time"][0] >= benchmark.WINDOW

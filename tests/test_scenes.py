@@ -213,7 +213,7 @@ def test_unknown_family_and_base_are_errors():
 def test_a_short_closed_loop_episode_runs_on_every_static_family(family):
     data = scenes.draw(family, 0)
     data["duration"] = 3.0
-    m, _ = run_episode(tasks.task_from_dict(data), "mfi", seed=0, plant="kinematic", out_dir=None, log_steps=False)
+    m, _ = run_episode(tasks.task_from_dict(data), "mfi", seed=0, plant="kinematic", out_dir=None, log="none")
     assert m["steps"] == 300 and m["status"] in ("timeout", "reached")
     assert m["collisions"] == 0 and m["min_clearance_m"] > 0
     assert m["path_length_m"] > 0.01                          # the tip moved toward or round the obstacles
