@@ -123,7 +123,8 @@ class StepRecorder:
                         tip_command=tip_cmd, tip_measured=obs["tip_position"], sensed_points=obs["sensed_points"],
                         sensed_valid=obs["sensed_valid"] > 0.5,
                         sensed_from=np.vstack([obs["tip_position"][None], obs["body_points"]]),
-                        action=rate, status=code, qpos=physics.data.qpos)
+                        action=rate, status=code, qpos=physics.data.qpos,
+                        **({"mocap_pos": physics.data.mocap_pos} if physics.model.nmocap else {}))
 
 
 def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, plant: str | None = None,

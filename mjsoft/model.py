@@ -240,9 +240,9 @@ def _scene_objects(spec, scene, total: float) -> None:
         if ob.motion is not None:
             body = spec.worldbody.add_body(name=names.obstacle(k), pos=ob.motion.start(ob.position), mocap=True)
             pos = (0.0, 0.0, 0.0)
-        g = body.add_geom(name=names.obstacle(k), type=shapes[ob.shape], pos=pos, size=size, material="obstacle_mat", contype=_WORLD_BITS[0],
-                                    conaffinity=_WORLD_BITS[1], solref=OBSTACLE_SOLREF,
-                                    solimp=OBSTACLE_SOLIMP)
+        g = body.add_geom(name=names.obstacle(k), type=shapes[ob.shape], pos=pos, size=size, material="obstacle_mat",
+                          contype=_WORLD_BITS[0], conaffinity=_WORLD_BITS[1], solref=OBSTACLE_SOLREF,
+                          solimp=OBSTACLE_SOLIMP)
         # Task files give radians (MuJoCo's default "xyz" sequence); the spec compiler reads degrees.
         g.alt.type = mujoco.mjtOrientation.mjORIENTATION_EULER
         g.alt.euler = np.degrees(ob.euler) if spec.compiler.degree else ob.euler

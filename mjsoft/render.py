@@ -218,6 +218,8 @@ class FrameSource:
         """The frame of log row ``i``: uint8 array (height, width, 3)."""
         m, d, log = self.model, self.data, self.log
         d.qpos[:] = log["qpos"][i]
+        if "mocap_pos" in log:
+            d.mocap_pos[:] = log["mocap_pos"][i]
         # Position stages only: bodies, geoms, sites, cameras/lights, tendon paths. No dynamics.
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)

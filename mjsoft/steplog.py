@@ -32,6 +32,7 @@ LOG_FIELDS: dict[str, tuple[type, tuple[str | int, ...]]] = {
 # Optional per-step arrays the renderer uses when present.
 OPTIONAL_FIELDS: dict[str, tuple[type, tuple[str | int, ...]]] = {
     "sensed_from": (np.float32, ("S", 3)),      # the arm-side point each closest point is measured from, m
+    "mocap_pos": (np.float32, ("nmocap", 3)),   # moving obstacles' positions (mocap bodies, model order), m
 }
 # Per-episode (not per-step) arrays.
 STATIC_FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {

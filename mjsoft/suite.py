@@ -32,6 +32,7 @@ from dm_control.suite import base  # noqa: E402
 from dm_env import specs  # noqa: E402
 
 from mjsoft import kinematics, tasks  # noqa: E402
+from mjsoft.motion import SensingDelay  # noqa: E402
 from mjsoft.navigation.params import MFIParams  # noqa: E402
 from mjsoft.physics import SoftArmPhysics  # noqa: E402
 from mjsoft.sensing import ClosestPointSensor  # noqa: E402
@@ -57,6 +58,9 @@ class Navigate(base.Task):
         self.margin = task.sensing_margin if task.sensing_margin is not None \
             else max(s.outer_radius for s in arm.segments) + SENSING_EXTRA_MARGIN
         self._sensor = None
+        # Imperfect sensing ([sensing] noise, latency, dropout): what the policy sees of the sensor.
+        self._delay = SensingDelay(task.sensing_noise, task.control_dt)
+        self._noise_rng = None
         self.sampled = task
         self._reached_since = None
         self.reached_time = None
@@ -74,6 +78,8 @@ class Navigate(base.Task):
         if task.arm.planar:
             start = np.concatenate([self.sampled.start_base, start])
         physics.reset_to(start)
+        self._delay.reset()
+        self._noise_rng = np.random.default_rng((seed, 1))     # the episode's noise: one sequence per seed
         self._reached_since = None
         self.reached_time = None
         self._distance = None
@@ -110,6 +116,9 @@ class Navigate(base.Task):
 
     def get_observation(self, physics: SoftArmPhysics):
         query, closest, valid, _ = self.sense(physics)
+        if self._delay.settings.active:
+            closest, seen = self._delay(closest, valid > 0.5, self._noise_rng)
+            valid = seen.astype(float)
         obs = collections.OrderedDict()
         obs["tip_position"] = query[0].copy()
         obs["tip_velocity"] = physics.tip_velocity()
