@@ -218,8 +218,7 @@ class FrameSource:
         """The frame of log row ``i``: uint8 array (height, width, 3)."""
         m, d, log = self.model, self.data, self.log
         d.qpos[:] = log["qpos"][i]
-        if "mocap_pos" in log:
-            d.mocap_pos[:] = log["mocap_pos"][i]
+        d.mocap_pos[:] = log["mocap_pos"][i] if "mocap_pos" in log else d.mocap_pos    # moving obstacles
         # Position stages only: bodies, geoms, sites, cameras/lights, tendon paths. No dynamics.
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
