@@ -113,7 +113,7 @@ def test_every_draw_is_feasible_by_an_independent_check(family):
         assert np.all(q >= arm.q_min - 1e-12) and np.all(q <= arm.q_max + 1e-12)
         b = None if witness.base is None else np.asarray(witness.base)
         goal = np.asarray(data["goal"]["position"])
-        assert np.linalg.norm(kinematics.tip_transform(arm, q, b)[:3, 3] - goal) < data["goal"]["tolerance"]
+        assert np.linalg.norm(kinematics.point_transform(arm, q, base_xy=b)[:3, 3] - goal) < data["goal"]["tolerance"]
         dist = MujocoDistance(data["obstacle"], radius)
         sh = shifts(data, times)
         start_base = np.zeros(2) if arm.planar else None

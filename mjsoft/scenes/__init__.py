@@ -148,7 +148,7 @@ def _goal(rng, arm):
     while True:
         q = arm.q_min + rng.uniform(0.05, 0.6, arm.n_chambers) * (arm.q_max - arm.q_min)
         base = rng.uniform(-0.15, 0.15, 2) if arm.planar else None
-        g = kinematics.tip_transform(arm, q, base)[:3, 3]
+        g = kinematics.point_transform(arm, q, base_xy=base)[:3, 3]
         if 0.15 <= np.linalg.norm(g - s0) <= 0.30 and g[2] >= 0.2:
             return s0, g, Witness(tuple(q), None if base is None else tuple(base), 0.0, 0.0)
 

@@ -70,7 +70,7 @@ def distance(obstacle: dict, points: np.ndarray) -> np.ndarray:
 def body_points(arm, q, base_xy=None, per_segment: int = POINTS_PER_SEGMENT) -> np.ndarray:
     """Backbone points (K, 3), m, base to tip, ``per_segment`` intervals on each section (Eq. 21)."""
     pts = [(1, 0.0)] + [(i, k / per_segment) for i in range(1, arm.n_segments + 1) for k in range(1, per_segment + 1)]
-    return kinematics.position_jacobians(arm, np.asarray(q, float), pts, base_xy)[0]
+    return kinematics.points_and_jacobians(arm, np.asarray(q, float), pts, base_xy)[0]
 
 
 def _positions(obstacle: dict, times: np.ndarray) -> np.ndarray:
@@ -110,8 +110,9 @@ def solve_ik(arm, goal, q0, base0=None, *, tol: float = 1e-4, iters: int = 300, 
     hi = np.concatenate([[BASE_RANGE] * 2, arm.q_max]) if planar else arm.q_max
     off = 2 if planar else 0
     for _ in range(iters):
-        T, J = kinematics.tip_pose_jacobian(arm, x[off:], x[:2] if planar else None)
-        err = np.asarray(goal) - T[:3, 3]
+        tip, J = kinematics.points_and_jacobians(arm, x[off:], [(arm.n_segments, 1.0)], x[:2] if planar else None)
+        tip, J = tip[0], J[0]
+        err = np.asarray(goal) - tip
         if np.linalg.norm(err) < tol:
             return x[off:].copy(), (x[:2].copy() if planar else None)
         free = np.ones(len(x), dtype=bool)
