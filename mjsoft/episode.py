@@ -31,7 +31,7 @@ def make_policy(controller: str, task: tasks.Task):
     if controller not in CONTROLLERS:
         raise MjsoftError(f"controller must be one of {', '.join(CONTROLLERS)}; got {controller!r}")
     cls = MFIPolicy if controller == "mfi" else APFPolicy
-    return cls(task.arm, dt=task.control_dt, params=task.controller_overrides(controller))
+    return cls(task.arm, dt=task.control_dt, sensing=task.sensing, params=task.controller_overrides(controller))
 
 
 def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, plant: str | None = None,

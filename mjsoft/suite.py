@@ -10,7 +10,8 @@ the task: it maps a ``TimeStep`` to an action (see :mod:`mjsoft.navigation`).
 Observation (all float64, world frame, SI):
     tip_position (3,), tip_velocity (3,), chamber_lengths (3N,), base_position (2,), goal (3,),
     body_points (M, 3) the active points, sensed_points (1+M, 3) the closest obstacle point to the
-    tip (row 0) and to each active point, sensed_valid (1+M,) 1 where that point is within range.
+    tip (row 0) and to each active point, sensed_valid (1+M,) 1 where that point is within range
+    (M and the range from the task's ``sensing``, the settings every policy is built with).
 Action: commanded chamber length changes (3N,), m, with the two base coordinates first for a
 planar base; bounds from the arm (``Arm.q_min``/``q_max``).
 """
@@ -32,12 +33,11 @@ from dm_control.suite import base  # noqa: E402
 from dm_env import specs  # noqa: E402
 
 from mjsoft import kinematics, tasks  # noqa: E402
-from mjsoft.navigation.params import MFIParams  # noqa: E402
 from mjsoft.physics import SoftArmPhysics  # noqa: E402
 from mjsoft.sensing import ClosestPointSensor  # noqa: E402
 
 # Obstacle inflation for sensing: the backbone points sit an arm radius inside the surface, and a
-# plate edge can pass between two active points (../shared/design/mfi_notes.md, item 15).
+# plate edge can pass between two active points (docs/navigation.md, implementation note 15).
 SENSING_EXTRA_MARGIN = 0.008   # m, on top of the arm's outer radius
 REWARD_MARGIN = 0.1            # m beyond the goal tolerance where the reward has fallen to ...
 REWARD_VALUE_AT_MARGIN = 0.1   # ... this value (dm_control's rewards.tolerance, linear sigmoid)
@@ -49,12 +49,11 @@ class Navigate(base.Task):
     def __init__(self, task: tasks.Task, random=None):
         super().__init__(random=random)
         self.spec_task = task
-        arm = task.arm
-        params = MFIParams.from_dict(task.controller_overrides("mfi"))
+        arm, sensing = task.arm, task.sensing
         self.points = tuple((int(a), float(b))
-                            for a, b in kinematics.active_points(arm, params.active_points_per_segment))
-        self.cutoff = params.r_l2
-        self.margin = task.sensing_margin if task.sensing_margin is not None \
+                            for a, b in kinematics.active_points(arm, sensing.active_points_per_segment))
+        self.cutoff = sensing.range
+        self.margin = sensing.margin if sensing.margin is not None \
             else max(s.outer_radius for s in arm.segments) + SENSING_EXTRA_MARGIN
         self._sensor = None
         self.sampled = task

@@ -17,13 +17,12 @@ from mjsoft import resources
 from mjsoft.arm import BASE_RANGE, BASES, Arm, load_arm
 from mjsoft.config import Table, read_toml
 from mjsoft.errors import MjsoftError
+from mjsoft.navigation.params import APFParams, CommonParams, MFIParams, Sensing
 from mjsoft.scene import SHAPES, SIZE_LEN, Obstacle, Scene
 
 PLANTS = ("kinematic", "length", "pressure")
 CONTROLLERS = ("mfi", "apf")
 MIN_CONTROL_DT = 0.001   # s: the physics runs whole steps of at most the plant's timestep per control period
-# Controller parameters that configure the environment's sensor (suite.Navigate), not only a policy.
-SENSOR_KEYS = ("active_points_per_segment", "r_l2")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,7 +44,7 @@ class Task:
     randomize_obstacle_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     controller: dict = dataclasses.field(default_factory=dict, compare=False)  # {"mfi": {...}, "apf": {...}}
     settle_time: float = 0.0      # s the tip must stay inside the tolerance to count as reached
-    sensing_margin: float | None = None   # m obstacle inflation for sensing; None: arm radius + 8 mm
+    sensing: Sensing = Sensing()  # what the environment senses, for every policy ([sensing])
     source: str | None = dataclasses.field(default=None, compare=False)
 
     @property
@@ -72,17 +71,12 @@ class Task:
         return dataclasses.replace(self, plant=plant)
 
     def controller_overrides(self, controller: str) -> dict:
-        """Parameter overrides for ``controller``. Sensing and redundancy settings (the parameters
-        MFI and APF share) given in ``[controller]`` apply to APF too, unless ``[controller.apf]``
-        sets them: both controllers must see the scene through the same sensor."""
+        """Parameter overrides for ``controller``. The settings MFI and APF share (``CommonParams``:
+        redundancy, limits, guard) given in ``[controller]`` apply to APF too, unless
+        ``[controller.apf]`` sets them."""
         out = dict(self.controller.get(controller, {}))
         if controller != "mfi":
-            import dataclasses as dc
-
-            from mjsoft.navigation.params import CommonParams
-
-            shared = {f.name for f in dc.fields(CommonParams)}
-            out = {k: v for k, v in self.controller.get("mfi", {}).items() if k in shared} | out
+            out = {k: v for k, v in self.controller.get("mfi", {}).items() if k in _COMMON} | out
         return out
 
     def to_toml(self) -> str:
@@ -97,8 +91,9 @@ class Task:
         for o in self.obstacles:
             lines += ["", "[[obstacle]]", f"shape = {_toml(o.shape)}", f"position = {_toml(o.position)}",
                       f"size = {_toml(o.size)}", f"euler = {_toml(o.euler)}"]
-        if self.sensing_margin is not None:
-            lines += ["", "[sensing]", f"margin = {_toml(self.sensing_margin)}"]
+        if self.sensing != Sensing():
+            lines += ["", "[sensing]"] + [f"{k} = {_toml(v)}" for k, v in self.sensing.to_dict().items()
+                                          if v is not None]
         if any(self.randomize_goal) or any(self.randomize_obstacle_position):
             lines += ["", "[randomize]", f"goal = {_toml(self.randomize_goal)}",
                       f"obstacle_position = {_toml(self.randomize_obstacle_position)}"]
@@ -124,24 +119,30 @@ def _toml(value) -> str:
     raise TypeError(f"cannot write {value!r} to TOML")
 
 
-def _controller_overrides(t: Table) -> dict:
-    """[controller] (MFI overrides) and [controller.apf]; checked against the policies' parameters."""
+_COMMON = frozenset(f.name for f in dataclasses.fields(CommonParams))
+
+
+def _checked(cls, values: dict, t: Table, prefix: str):
+    """``cls.from_dict(values)``, its errors naming the file and the dotted key."""
+    try:
+        return cls.from_dict(values)
+    except MjsoftError as err:
+        raise MjsoftError(err.reason, file=t.file, key=f"{prefix}.{err.key}" if err.key else prefix) from None
+
+
+def _controller_overrides(t: Table, sensing: Sensing) -> dict:
+    """[controller] (MFI overrides) and [controller.apf]; checked against the policies' parameters
+    and the sensing range (r_l1 < r_l2 of Eq. (25))."""
     mfi = {k: v for k, v in t.data.items() if k != "apf"}
     apf = t.data.get("apf", {})
     t.used.update(t.data)
     if not isinstance(apf, dict):
         raise t.error("apf", "must be a table")
-    for key in SENSOR_KEYS:
-        if key in apf:
-            raise MjsoftError("the environment senses for both controllers (the same active points and "
-                              "range): set it in [controller]", file=t.file, key=f"{t.prefix}.apf.{key}")
-    from mjsoft.navigation.params import APFParams, MFIParams  # numpy-only, cheap
-
     for params, values, prefix in ((MFIParams, mfi, t.prefix), (APFParams, apf, f"{t.prefix}.apf")):
-        try:
-            params.from_dict(values)
-        except MjsoftError as err:
-            raise MjsoftError(err.reason, file=t.file, key=f"{prefix}.{err.key}" if err.key else prefix) from None
+        r_l1 = _checked(params, values, t, prefix).r_l1
+        if not r_l1 < sensing.range:
+            raise MjsoftError(f"must be below the sensing range ({sensing.range}), got {r_l1}", file=t.file,
+                              key=f"{prefix}.r_l1")
     return {"mfi": mfi, "apf": apf} if (mfi or apf) else {}
 
 
@@ -224,9 +225,9 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
     rand_obs = rand_t.vector("obstacle_position", (0.0, 0.0, 0.0), length=3, nonnegative=True)
     rand_t.done()
     sense_t = top.table("sensing")
-    sensing_margin = sense_t.number("margin", None, nonnegative=True)
-    sense_t.done()
-    controller = _controller_overrides(top.table("controller"))
+    sense_t.used.update(sense_t.data)
+    sensing = _checked(Sensing, sense_t.data, sense_t, sense_t.prefix)
+    controller = _controller_overrides(top.table("controller"), sensing)
     top.done()
     _check_reach(arm, goal, rand_goal, tolerance, goal_t)
     return Task(name=name, arm=arm, arm_ref=str(arm_ref if arm_path.parent == resources.models_dir()
@@ -234,7 +235,7 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
                 plant=plant, duration=duration, control_dt=control_dt, start_q=tuple(start_q),
                 start_base=tuple(start_base), goal=tuple(goal), tolerance=tolerance, obstacles=tuple(obstacles),
                 randomize_goal=rand_goal, randomize_obstacle_position=rand_obs, controller=controller,
-                settle_time=settle_time, sensing_margin=sensing_margin, source=source)
+                settle_time=settle_time, sensing=sensing, source=source)
 
 
 def load_task(name_or_path: str | pathlib.Path) -> Task:

@@ -146,7 +146,7 @@ def task_commands(task_name: str, *, max_steps: int | None = None, seed: int = 0
         raise MjsoftError(f"task '{task.name}' has a planar base; the rig's base is fixed", key="--task")
     env = suite.make_environment(task, random=seed, plant="kinematic")
     dt = float(task.control_dt)
-    policy = MFIPolicy(task.arm, dt=dt, params=task.controller_overrides("mfi"))
+    policy = MFIPolicy(task.arm, dt=dt, sensing=task.sensing, params=task.controller_overrides("mfi"))
 
     def commands():
         ts = env.reset()

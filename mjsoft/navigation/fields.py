@@ -1,9 +1,14 @@
 """Tip and body vector fields of the magnetic-field-inspired navigation (Sec. III) and of the APF
-baseline. numpy only, pure functions on 3-vectors (world frame, SI units).
+baseline. Pure functions on 3-vectors (world frame, SI units).
 
-Notation (../shared/design/mfi_notes.md): r_o points from the robot point to the closest obstacle
-point, n = r_o / |r_o|, l_a the unit velocity, r_g = p_g - p the point-to-goal vector. Fields are
+Notation (docs/navigation.md): r_o points from the robot point to the closest obstacle point,
+n = r_o / |r_o|, l_a the unit velocity, r_g = p_g - p the point-to-goal vector. Fields are
 accelerations (m/s^2): the policy integrates them, p_dot(t + dt) = p_dot(t) + F dt (Sec. IV).
+
+The kernels work on 3-tuples of Python floats (a numpy call costs ~1 us on 3-vectors, the float
+arithmetic of a whole 3-vector operation less); the four field functions take numpy arrays or
+sequences and return numpy arrays. The numpy forms of Eq. (14) and the log of Eq. (15) serve the
+rare branches (antiparallel vectors, rotations near pi). Test oracles: tests/navigation/reference.py.
 
 Sign fixes against the printed equations (docs/navigation.md):
 * Eq. (10): the avoidance current is l_o_perp = -l_o, which makes F_a a push away from the obstacle,
@@ -18,91 +23,51 @@ import math
 
 import numpy as np
 
+from mjsoft.navigation import so3
+from mjsoft.navigation.so3 import ANTI_EPS, EPS, PI_EPS
+
 _R_MIN = 1e-6        # m, distances are floored here (contact: the direction is lost, gains stay finite)
-_EPS = 1e-12          # below this a norm counts as zero
-_ANTI_EPS = 1e-12     # |r_ref x u| below this (with cos(phi) < 0) counts as antiparallel in Eq. (14)
-_PI_EPS = 1e-3        # pi - beta below this: axis of the log from the symmetric part
-_EYE = np.eye(3)
-_AXES = np.eye(3)
+_V_EPS = 1e-9        # m/s, below this speed there is no heading (Eq. (17)'s zero-velocity rule)
 
 
-# --- small 3-vector helpers (np.cross costs ~20 us on 3-vectors; these ~2 us) ---------------------
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b of two 3-vectors."""
-    a0, a1, a2 = a
-    b0, b1, b2 = b
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+# --- 3-vector helpers ---------------------------------------------------------------------------
+def _f3(v) -> list:
+    """A 3-vector as a list of Python floats."""
+    if type(v) is np.ndarray:
+        return v.tolist()
+    a, b, c = v
+    return [float(a), float(b), float(c)]
 
 
-def hat(w: np.ndarray) -> np.ndarray:
-    """Eq. (6): the skew matrix of w, hat(w) @ x = w x x."""
-    w0, w1, w2 = w
-    return np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
-
-
-def vee(m: np.ndarray) -> np.ndarray:
-    """Axial vector of the skew part of a 3x3 matrix (inverse of :func:`hat` on skew matrices)."""
-    return 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
-
-
-def norm(v: np.ndarray) -> float:
-    return math.sqrt(float(v @ v))
-
-
-def unit(v: np.ndarray) -> tuple[np.ndarray, float]:
-    """(v / |v|, |v|), or (zeros, 0) when |v| is below 1e-12."""
-    s = norm(v)
-    if s <= _EPS:
-        return np.zeros(3), 0.0
-    return v / s, s
-
-
-def perpendicular(n: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:
-    """A unit vector orthogonal to the unit vector n: the part of ``hint`` orthogonal to n when it
-    is non-zero, else the part of the world axis least aligned with n (deterministic)."""
-    if hint is not None:
-        t, s = unit(hint - float(hint @ n) * n)
-        if s > 1e-9 * max(1.0, norm(hint)):
-            return t
-    axis = _AXES[int(np.argmin(np.abs(n)))]
-    return unit(axis - float(axis @ n) * n)[0]
-
-
-def direction(v: np.ndarray, r_g: np.ndarray, v_eps: float = 1e-9) -> tuple[np.ndarray, float]:
-    """Eq. (17)'s d: v / |v| when |v| > v_eps, else r_g / |r_g| (zeros when both vanish).
-
-    The same unit vector serves as l_a in Eqs. (7)-(10) (rule for zero velocity). Returns (d, |v|).
-    """
-    s = norm(v)
-    if s > v_eps:
-        return v / s, s
-    return unit(r_g)[0], s
+def unit(x: float, y: float, z: float) -> tuple[tuple, float]:
+    """((x, y, z) / s, s) with s = |(x, y, z)|, or ((0, 0, 0), 0) when s <= 1e-12."""
+    s = math.sqrt(x * x + y * y + z * z)
+    if s <= EPS:
+        return (0.0, 0.0, 0.0), 0.0
+    return (x / s, y / s, z / s), s
 
 
 # --- Eqs. (7)-(12): obstacle fields ----------------------------------------------------------------
-def artificial_current(l_a: np.ndarray, n: np.ndarray, head_on_sin: float = 0.0,
-                       hint: np.ndarray | None = None) -> np.ndarray:
+def artificial_current(l_a, n, head_on_sin: float = 0.0, hint=None) -> tuple:
     """Eq. (7): l_o = l_a - (l_a.n) n, the velocity direction projected on the obstacle surface.
 
     Head-on rule (l_a nearly parallel to n, where Eq. (7) gives l_o -> 0 and no field acts):
     |l_o| is kept at least ``head_on_sin``; its direction is that of l_o itself while defined, else
     the part of ``hint`` (the point-to-goal vector) orthogonal to n, else a fixed perpendicular.
-    With head_on_sin = 0 this is Eq. (7) exactly.
+    With head_on_sin = 0 this is Eq. (7) exactly. Float triples in and out.
     """
-    l_o = l_a - float(l_a @ n) * n
-    s = norm(l_o)
+    a0, a1, a2 = l_a
+    n0, n1, n2 = n
+    d = a0 * n0 + a1 * n1 + a2 * n2
+    o0, o1, o2 = a0 - d * n0, a1 - d * n1, a2 - d * n2
+    s = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
     if s >= head_on_sin:
-        return l_o
-    t = l_o / s if s > 1e-9 else perpendicular(n, hint)
-    return head_on_sin * t
-
-
-def project_xy(l_o: np.ndarray, only_if_up: bool) -> np.ndarray:
-    """Sec. IV: the current projected into the xy plane (z component zeroed); with ``only_if_up``
-    only when that component is positive (the tip's rule; body points always project)."""
-    if only_if_up and l_o[2] <= 0.0:
-        return l_o
-    return np.array([l_o[0], l_o[1], 0.0])
+        return (o0, o1, o2)
+    if s > 1e-9:
+        t = (o0 / s, o1 / s, o2 / s)
+    else:
+        t = so3.perpendicular(np.array(n), None if hint is None else np.array(hint)).tolist()
+    return (head_on_sin * t[0], head_on_sin * t[1], head_on_sin * t[2])
 
 
 def boundary_gain(r: float, v: float, r_l: float) -> float:
@@ -110,115 +75,128 @@ def boundary_gain(r: float, v: float, r_l: float) -> float:
     return v / max(r, _R_MIN) if r < r_l else 0.0
 
 
-def boundary_field(l_a: np.ndarray, l_o: np.ndarray, c: float, f: float) -> np.ndarray:
-    """Eq. (8): F = c l_a x (l_o x l_a) f = c f (l_o - (l_a.l_o) l_a). Orthogonal to l_a."""
-    return (c * f) * (l_o - float(l_a @ l_o) * l_a)
+def boundary_field(l_a, l_o, cf: float) -> tuple:
+    """Eq. (8): F = c l_a x (l_o x l_a) f = c f (l_o - (l_a.l_o) l_a), cf = c f. Orthogonal to l_a."""
+    a0, a1, a2 = l_a
+    o0, o1, o2 = l_o
+    d = a0 * o0 + a1 * o1 + a2 * o2
+    return (cf * (o0 - d * a0), cf * (o1 - d * a1), cf * (o2 - d * a2))
 
 
-def avoidance_gain(r: float, c_perp: float, r_b: float) -> float:
-    """Eq. (11): f = c_perp (1/r - 1/r_b) / r^2 inside r < r_b, else 0 (m/s^2). r floored at 1 um."""
-    if r >= r_b:
+def repulsion_gain(r: float, k: float, r0: float) -> float:
+    """k (1/r - 1/r0) / r^2 inside r < r0, else 0 (m/s^2); r floored at 1 um.
+
+    The avoidance gain f of Eq. (11) (k = c_perp, r0 = r_b; also F_b of Eq. (20)) and the APF's
+    Khatib repulsion, |grad| of U = k/2 (1/r - 1/r0)^2 (k = eta, r0 = rho0).
+    """
+    if r >= r0:
         return 0.0
     r = max(r, _R_MIN)
-    return c_perp * (1.0 / r - 1.0 / r_b) / (r * r)
+    return k * (1.0 / r - 1.0 / r0) / (r * r)
 
 
-def avoidance_field(l_a: np.ndarray, n: np.ndarray, l_o: np.ndarray, f: float) -> np.ndarray:
+def avoidance_field(l_a, n, l_o, f: float) -> tuple:
     """Eq. (10) with l_o_perp = -l_o: F_a = l_a x (n x (-l_o)) f = f ((l_a.n) l_o - (l_a.l_o) n).
 
     Orthogonal to l_a for any l_o; for Eq. (7)'s l_o it is -f (n - (l_a.n) l_a): away from the obstacle.
     """
-    return f * (float(l_a @ n) * l_o - float(l_a @ l_o) * n)
+    dn = l_a[0] * n[0] + l_a[1] * n[1] + l_a[2] * n[2]
+    do = l_a[0] * l_o[0] + l_a[1] * l_o[1] + l_a[2] * l_o[2]
+    return tuple(f * (dn * l_o[i] - do * n[i]) for i in range(3))
 
 
-def repulsion(r_o: np.ndarray, gain: float) -> np.ndarray:
-    """-(r_o / |r_o|) gain: a push away from the obstacle point (Eq. (20) with its sign fixed)."""
-    n, r = unit(r_o)
-    return -gain * n
+def body_weights(r_ag, r_o, l_o, d_goal: float, r_l: float) -> tuple[int, int, int, int]:
+    """Eq. (19) and the 2-of-3 rule: (w_a, w_b, w_c, w_tot).
 
-
-# --- Eqs. (13)-(17): goal fields -------------------------------------------------------------------
-def pd_field(p: np.ndarray, p_g: np.ndarray, v: np.ndarray, K_P: float, K_D: float) -> np.ndarray:
-    """Eq. (13): F_pd = -K_P (p - p_g) - K_D p_dot."""
-    return -K_P * (p - p_g) - K_D * v
-
-
-def rotation_to(r_ref: np.ndarray, u: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:
-    """Eq. (14): R = I + hat(w) + hat(w)^2 / (1 + cos phi), w = r_ref x u, cos phi = r_ref.u; R r_ref = u.
-
-    Evaluated as I + hat(w) + (1 - cos phi)(w_hat w_hat^T - I) when cos phi < 0 (the same matrix,
-    since hat(w)^2 = w w^T - |w|^2 I and |w|^2 = 1 - cos^2 phi, without dividing by 1 + cos phi).
-    Antiparallel rule (|w| < 1e-12 with cos phi < 0, where (14) is 0/0): the rotation by pi about
-    a = unit(r_ref x hint) (the axis the other vector of Eq. (15) rotates about, so R_e stays a
-    rotation in one plane), else about a fixed axis orthogonal to r_ref: R = 2 a a^T - I.
+    w_a = [cos(alpha) >= 0], alpha = angle(r_ag, r_o): the obstacle lies toward the goal (occlusion);
+    w_b = [cos(gamma) >= 0], gamma = angle(r_ag, l_o); rule: w_b = 0 when l_o = 0 (cos gamma undefined);
+    w_c = [|p - p_g| >= r_l] with d_goal = |p - p_g|: the tip has not reached the goal (r_l as printed).
     """
-    cphi = float(r_ref @ u)
-    w = cross(r_ref, u)
-    W = hat(w)
-    if cphi >= 0.0:
-        return _EYE + W + (W @ W) / (1.0 + cphi)
-    wh, sw = unit(w)
-    if sw > _ANTI_EPS:
-        return _EYE + W + (1.0 - cphi) * (np.outer(wh, wh) - _EYE)
-    a = None
-    if hint is not None:
-        a, s = unit(cross(r_ref, hint))
-        if s <= 1e-9 * max(1.0, norm(hint)):
-            a = None
-    if a is None:
-        a = perpendicular(r_ref)
-    return 2.0 * np.outer(a, a) - _EYE
+    w_a = int(r_ag[0] * r_o[0] + r_ag[1] * r_o[1] + r_ag[2] * r_o[2] >= 0.0)
+    w_b = int(math.sqrt(l_o[0] * l_o[0] + l_o[1] * l_o[1] + l_o[2] * l_o[2]) > EPS
+              and r_ag[0] * l_o[0] + r_ag[1] * l_o[1] + r_ag[2] * l_o[2] >= 0.0)
+    w_c = int(d_goal >= r_l)
+    return w_a, w_b, w_c, int(w_a + w_b + w_c >= 2)
 
 
-def so3_log(R: np.ndarray) -> np.ndarray:
-    """The rotation vector beta * axis of R in SO(3): vee of Eq. (15)'s log(R) = beta/(2 sin beta)(R - R^T).
-
-    beta = atan2(|vee(R - R^T)|, (tr R - 1)) is accurate at every angle. Rules for the limits:
-    beta -> 0: beta/(2 sin beta) -> 1/2 (series 1/2 + beta^2/12); beta -> pi (pi - beta < 1e-3):
-    the axis from the symmetric part, a a^T = (sym(R) - cos beta I) / (1 - cos beta), signed by
-    vee(R - R^T) and, at beta = pi exactly, so that its largest component is positive.
-    """
-    s = 2.0 * vee(R)                         # vee(R - R^T) = 2 sin(beta) a
-    sin2 = norm(s)                           # 2 sin beta
-    cos2 = float(np.trace(R)) - 1.0          # 2 cos beta
-    beta = math.atan2(sin2, cos2)
-    if beta < 1e-4:
-        return (0.5 + beta * beta / 12.0) * s
-    if math.pi - beta > _PI_EPS:
-        return (beta / sin2) * s
-    cb = 0.5 * cos2
-    A = (0.5 * (R + R.T) - cb * _EYE) / (1.0 - cb)
-    j = int(np.argmax(np.diag(A)))
-    a = A[:, j] / math.sqrt(max(A[j, j], _EPS))
-    if float(a @ s) < -1e-12:                # at beta = pi exactly, s is rounding noise: keep a_j > 0
-        a = -a
-    return beta * unit(a)[0]
+# --- Eqs. (14)-(16): geometric heading control ----------------------------------------------------
+def _geometric_control_np(v, r_g, r_ref, K_omega):
+    """:func:`geometric_control` from the numpy forms (its rare branches)."""
+    v, r_g, r_ref = np.array(v), np.array(r_g), np.array(r_ref)
+    (u, speed), (g, dist) = so3.unit(v), so3.unit(r_g)
+    if speed <= _V_EPS or dist == 0.0:
+        return (0.0, 0.0, 0.0)
+    R_v = so3.rotation_to(r_ref, u, hint=g)
+    R_g = so3.rotation_to(r_ref, g, hint=u)
+    w_g = -K_omega * so3.log(R_g.T @ R_v)
+    return tuple(so3.cross(R_g @ w_g, v).tolist())
 
 
-def geometric_control(v: np.ndarray, r_g: np.ndarray, r_ref: np.ndarray, K_omega: float,
-                      v_eps: float = 1e-9) -> np.ndarray:
+def _rotation_rows(r, u, hint):
+    """:func:`so3.rotation_to` on float triples, as 9 row-major entries; None in the antiparallel case."""
+    r0, r1, r2 = r
+    u0, u1, u2 = u
+    c = r0 * u0 + r1 * u1 + r2 * u2
+    w0, w1, w2 = r1 * u2 - r2 * u1, r2 * u0 - r0 * u2, r0 * u1 - r1 * u0
+    if c >= 0.0:
+        d = 1.0 + c                   # I + hat(w) + hat(w)^2 / (1 + cos phi)
+        return (1.0 + (-w2 * w2 - w1 * w1) / d, -w2 + (w1 * w0) / d, w1 + (w2 * w0) / d,
+                w2 + (w0 * w1) / d, 1.0 + (-w2 * w2 - w0 * w0) / d, -w0 + (w2 * w1) / d,
+                -w1 + (w0 * w2) / d, w0 + (w1 * w2) / d, 1.0 + (-w1 * w1 - w0 * w0) / d)
+    (h0, h1, h2), sw = unit(w0, w1, w2)
+    if not sw > ANTI_EPS:
+        return None
+    k = 1.0 - c                       # I + hat(w) + (1 - cos phi)(w_hat w_hat^T - I)
+    return (1.0 + k * (h0 * h0 - 1.0), -w2 + k * (h0 * h1), w1 + k * (h0 * h2),
+            w2 + k * (h1 * h0), 1.0 + k * (h1 * h1 - 1.0), -w0 + k * (h1 * h2),
+            -w1 + k * (h2 * h0), w0 + k * (h2 * h1), 1.0 + k * (h2 * h2 - 1.0))
+
+
+def geometric_control(v, r_g, r_ref, K_omega: float) -> tuple:
     """Eqs. (14)-(16): F_gc = hat(w_ref) v, w_ref = R_g w_g, hat(w_g) = -K_omega log(R_g^T R_v).
 
-    Turns v toward r_g without changing its speed (F_gc is orthogonal to v). Zero when |v| <= v_eps
-    or r_g = 0 (no heading to control).
+    Turns v toward r_g without changing its speed (F_gc is orthogonal to v). Zero when |v| <= 1e-9 m/s
+    or r_g = 0 (no heading to control). Float triples in and out.
     """
-    u, speed = unit(v)
-    g, dist = unit(r_g)
-    if speed <= v_eps or dist == 0.0:
-        return np.zeros(3)
-    R_v = rotation_to(r_ref, u, hint=g)
-    R_g = rotation_to(r_ref, g, hint=u)
-    w_g = -K_omega * so3_log(R_g.T @ R_v)
-    return cross(R_g @ w_g, v)
-
-
-def speed_control(speed: float, d: np.ndarray, v_d: float, K_v: float) -> np.ndarray:
-    """Eq. (17): F_v = -K_v (v - v_d) d."""
-    return (-K_v * (speed - v_d)) * d
+    u, speed = unit(*v)
+    g, dist = unit(*r_g)
+    if speed <= _V_EPS or dist == 0.0:
+        return (0.0, 0.0, 0.0)
+    Rv = _rotation_rows(r_ref, u, g)
+    Rg = _rotation_rows(r_ref, g, u)
+    if Rv is None or Rg is None:
+        return _geometric_control_np(v, r_g, r_ref, K_omega)
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = Rg
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = Rv
+    # M = R_g^T R_v: only its skew part and trace enter the log of Eq. (15).
+    m00 = a00 * b00 + a10 * b10 + a20 * b20
+    m11 = a01 * b01 + a11 * b11 + a21 * b21
+    m22 = a02 * b02 + a12 * b12 + a22 * b22
+    m01 = a00 * b01 + a10 * b11 + a20 * b21
+    m02 = a00 * b02 + a10 * b12 + a20 * b22
+    m10 = a01 * b00 + a11 * b10 + a21 * b20
+    m12 = a01 * b02 + a11 * b12 + a21 * b22
+    m20 = a02 * b00 + a12 * b10 + a22 * b20
+    m21 = a02 * b01 + a12 * b11 + a22 * b21
+    s0, s1, s2 = m21 - m12, m02 - m20, m10 - m01          # vee(M - M^T) = 2 sin(beta) a
+    sin2 = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+    beta = math.atan2(sin2, m00 + m11 + m22 - 1.0)
+    if beta < 1e-4:
+        k = 0.5 + beta * beta / 12.0
+    elif math.pi - beta > PI_EPS:
+        k = beta / sin2
+    else:                                                  # near pi: the axis from the symmetric part
+        return _geometric_control_np(v, r_g, r_ref, K_omega)
+    w0, w1, w2 = -K_omega * (k * s0), -K_omega * (k * s1), -K_omega * (k * s2)   # w_g
+    x0 = a00 * w0 + a01 * w1 + a02 * w2                   # w_ref = R_g w_g, Eq. (16)
+    x1 = a10 * w0 + a11 * w1 + a12 * w2
+    x2 = a20 * w0 + a21 * w1 + a22 * w2
+    v0, v1, v2 = v
+    return (x1 * v2 - x2 * v1, x2 * v0 - x0 * v2, x0 * v1 - x1 * v0)
 
 
 # --- Eq. (18) and Eq. (20): the tip and the active point -------------------------------------------
-def mfi_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray | None, prm) -> tuple:
+def mfi_tip_field(p, v, p_g, r_o, prm) -> tuple:
     """Eq. (18): the tip's total field F_t and its terms.
 
     Args:
@@ -233,39 +211,35 @@ def mfi_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray
     g0, g1, g2 = _f3(p_g)
     r_g = (g0 - p0, g1 - p1, g2 - p2)
     dist_g = math.sqrt(r_g[0] * r_g[0] + r_g[1] * r_g[1] + r_g[2] * r_g[2])
-    speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])     # (17)'s d; also l_a of (7)-(10)
-    l_a = (v[0] / speed, v[1] / speed, v[2] / speed) if speed > 1e-9 else _unit_f(*r_g)[0]
+    speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    # Eq. (17)'s d, also l_a of (7)-(10); zero-velocity rule: the goal direction.
+    l_a = (v[0] / speed, v[1] / speed, v[2] / speed) if speed > _V_EPS else unit(*r_g)[0]
     F = F_a = l_o = None
     r = math.inf
     if r_o is not None:
-        n, r = _unit_f(*_f3(r_o))
+        n, r = unit(*_f3(r_o))
         if r > 0.0 and (r < prm.r_l or r < prm.r_b):
-            l_o = _current_f(l_a, n, prm.head_on_sin, r_g)                  # (7) + head-on rule
+            l_o = artificial_current(l_a, n, prm.head_on_sin, r_g)          # (7) + head-on rule
             # Boundary following (8)-(9) with the tip's xy projection when l_o points up (Sec. IV);
             # the avoidance (10) keeps the unprojected current so it always points away.
             l_ob = l_o
             if prm.tip_current_xy == "always" or (prm.tip_current_xy == "up" and l_o[2] > 0.0):
                 l_ob = (l_o[0], l_o[1], 0.0)
-            F = _boundary_f(l_a, l_ob, prm.c * boundary_gain(r, speed, prm.r_l))
-            f = avoidance_gain(r, prm.c_perp, prm.r_b)
+            F = boundary_field(l_a, l_ob, prm.c * boundary_gain(r, speed, prm.r_l))
+            f = repulsion_gain(r, prm.c_perp, prm.r_b)                        # (11)
             if prm.avoid_turn_cap and speed < prm.v_d:
-                # (10) does no work, it only turns p_dot, at |F_a| / |p_dot| rad/s: unbounded as the
-                # speed falls (near the goal, in the PD region). Below v_d it scales with the speed,
-                # so it turns p_dot no faster than at v_d (docs/navigation.md, "slow turning").
-                f *= speed / prm.v_d
-            dn = l_a[0] * n[0] + l_a[1] * n[1] + l_a[2] * n[2]
-            do = l_a[0] * l_o[0] + l_a[1] * l_o[1] + l_a[2] * l_o[2]
-            F_a = tuple(f * (dn * l_o[i] - do * n[i]) for i in range(3))
+                f *= speed / prm.v_d       # slow-turning rule (docs/navigation.md, "Integration")
+            F_a = avoidance_field(l_a, n, l_o, f)                            # (10)
     F_o = tuple(F[i] + F_a[i] for i in range(3)) if F is not None else (0.0, 0.0, 0.0)  # (12)
     if dist_g >= prm.r_gl:
-        F_gc = _geometric_control_f(v, r_g, prm.r_ref, prm.K_omega)
+        F_gc = geometric_control(v, r_g, prm.r_ref, prm.K_omega)            # (14)-(16)
         k = -prm.K_v * (speed - prm.v_d)
-        F_v = (k * l_a[0], k * l_a[1], k * l_a[2])
+        F_v = (k * l_a[0], k * l_a[1], k * l_a[2])                           # (17)
         F_t = tuple(F_o[i] + F_gc[i] + F_v[i] for i in range(3))
         F_pd = None
     else:
         F_gc = F_v = None
-        K_P, K_D = prm.K_P, prm.K_D
+        K_P, K_D = prm.K_P, prm.K_D                                          # (13)
         F_pd = (-K_P * (p0 - g0) - K_D * v[0], -K_P * (p1 - g1) - K_D * v[1], -K_P * (p2 - g2) - K_D * v[2])
         F_t = tuple(F_o[i] + F_pd[i] for i in range(3))
     arr = _arr_or_none
@@ -273,23 +247,7 @@ def mfi_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray
                            "F_pd": arr(F_pd), "l_o": arr(l_o), "r_tip": r, "pd": F_pd is not None}
 
 
-def body_weights(p_a: np.ndarray, r_o: np.ndarray, l_o: np.ndarray, p: np.ndarray, p_g: np.ndarray,
-                 r_l: float) -> tuple[int, int, int, int]:
-    """Eq. (19) and the 2-of-3 rule: (w_a, w_b, w_c, w_tot).
-
-    w_a = [cos(alpha) >= 0], alpha = angle(r_ag, r_o): the obstacle lies toward the goal (occlusion);
-    w_b = [cos(gamma) >= 0], gamma = angle(r_ag, l_o); rule: w_b = 0 when l_o = 0 (cos gamma undefined);
-    w_c = [|p - p_g| >= r_l]: the tip has not reached the goal (r_l as printed).
-    """
-    r_ag = p_g - p_a
-    w_a = int(float(r_ag @ r_o) >= 0.0)
-    w_b = int(norm(l_o) > _EPS and float(r_ag @ l_o) >= 0.0)
-    w_c = int(norm(p - p_g) >= r_l)
-    return w_a, w_b, w_c, int(w_a + w_b + w_c >= 2)
-
-
-def mfi_body_field(p_a: np.ndarray, v_b: np.ndarray, r_o: np.ndarray, p: np.ndarray, p_g: np.ndarray,
-                   prm) -> tuple:
+def mfi_body_field(p_a, v_b, r_o, p, p_g, prm) -> tuple:
     """Eq. (20): F_ob = w_tot F + F_b for the active point.
 
     Args:
@@ -301,39 +259,26 @@ def mfi_body_field(p_a: np.ndarray, v_b: np.ndarray, r_o: np.ndarray, p: np.ndar
     """
     a0, a1, a2 = _f3(p_a)
     o = _f3(r_o)
-    n, r = _unit_f(*o)
-    k = -avoidance_gain(r, prm.c_perp, prm.r_b)
+    n, r = unit(*o)
+    k = -repulsion_gain(r, prm.c_perp, prm.r_b)
     F_b = (k * n[0], k * n[1], k * n[2])
-    u, speed = _unit_f(*_f3(v_b))
+    u, speed = unit(*_f3(v_b))
     l_o = F = (0.0, 0.0, 0.0)
     g0, g1, g2 = _f3(p_g)
     r_ag = (g0 - a0, g1 - a1, g2 - a2)
     if speed > 1e-9:
-        l_o = _current_f(u, n, prm.head_on_sin, r_ag)
+        l_o = artificial_current(u, n, prm.head_on_sin, r_ag)
         l_o = (l_o[0], l_o[1], 0.0)                                    # projected into xy, always
-        F = _boundary_f(u, l_o, prm.c * boundary_gain(r, speed, prm.r_l))
-    # Eq. (19) and the 2-of-3 rule, as body_weights.
+        F = boundary_field(u, l_o, prm.c * boundary_gain(r, speed, prm.r_l))
     p0, p1, p2 = _f3(p)
-    w_a = int(r_ag[0] * o[0] + r_ag[1] * o[1] + r_ag[2] * o[2] >= 0.0)
-    w_b = int(math.sqrt(l_o[0] * l_o[0] + l_o[1] * l_o[1] + l_o[2] * l_o[2]) > _EPS
-              and r_ag[0] * l_o[0] + r_ag[1] * l_o[1] + r_ag[2] * l_o[2] >= 0.0)
     d0, d1, d2 = p0 - g0, p1 - g1, p2 - g2
-    w_c = int(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) >= prm.r_l)
-    w_tot = int(w_a + w_b + w_c >= 2)
+    w_a, w_b, w_c, w_tot = body_weights(r_ag, o, l_o, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), prm.r_l)
     F_ob = np.array([w_tot * F[0] + F_b[0], w_tot * F[1] + F_b[1], w_tot * F[2] + F_b[2]])
     return F_ob, {"F_b": np.array(F_b), "F_body": np.array(F), "w": (w_a, w_b, w_c), "w_tot": w_tot}
 
 
 # --- APF baseline (Ataka et al., ICRA 2016) --------------------------------------------------------
-def apf_repulsion_gain(rho: float, eta: float, rho0: float) -> float:
-    """Khatib: |grad| of U = eta/2 (1/rho - 1/rho0)^2, eta (1/rho - 1/rho0) / rho^2 inside rho0 (m/s^2)."""
-    if rho >= rho0:
-        return 0.0
-    rho = max(rho, _R_MIN)
-    return eta * (1.0 / rho - 1.0 / rho0) / (rho * rho)
-
-
-def apf_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray | None, prm) -> tuple:
+def apf_tip_field(p, v, p_g, r_o, prm) -> tuple:
     """APF tip field: -K_att (p - p_g) - K_damp v + repulsion from the sensed point. Returns (F, terms)."""
     p0, p1, p2 = _f3(p)
     v0, v1, v2 = _f3(v)
@@ -346,18 +291,17 @@ def apf_tip_field(p: np.ndarray, v: np.ndarray, p_g: np.ndarray, r_o: np.ndarray
         o0, o1, o2 = _f3(r_o)
         r = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
         if r > 0.0:
-            n = _unit_f(o0, o1, o2)[0]
-            k = -apf_repulsion_gain(r, prm.eta, prm.rho0)
+            n = unit(o0, o1, o2)[0]
+            k = -repulsion_gain(r, prm.eta, prm.rho0)
             F_rep = (k * n[0], k * n[1], k * n[2])
     return np.array([F_att[0] + F_rep[0], F_att[1] + F_rep[1], F_att[2] + F_rep[2]]), \
         {"F_att": np.array(F_att), "F_rep": np.array(F_rep), "r_tip": r}
 
 
-def apf_body_field(p_a: np.ndarray, v_b: np.ndarray, r_o: np.ndarray, p: np.ndarray, p_g: np.ndarray,
-                   prm) -> tuple:
+def apf_body_field(p_a, v_b, r_o, p, p_g, prm) -> tuple:
     """APF active-point field: repulsion - K_damp v_b. Returns (F, terms)."""
-    n, r = _unit_f(*_f3(r_o))
-    k = -apf_repulsion_gain(r, prm.eta, prm.rho0)
+    n, r = unit(*_f3(r_o))
+    k = -repulsion_gain(r, prm.eta, prm.rho0)
     b0, b1, b2 = _f3(v_b)
     D = prm.K_damp
     F_rep = (k * n[0], k * n[1], k * n[2])
@@ -365,135 +309,25 @@ def apf_body_field(p_a: np.ndarray, v_b: np.ndarray, r_o: np.ndarray, p: np.ndar
 
 
 # --- Sec. IV: velocity integration -----------------------------------------------------------------
-def integrate_velocity(v: np.ndarray, F: np.ndarray, dt: float, F_max: float, v_max: float,
-                       preserve_speed: bool = True) -> np.ndarray:
-    """p_dot(t + dt) = p_dot(t) + F dt, with |F| <= F_max and |p_dot| <= v_max.
+def integrate_velocity(v, F, dt: float, F_max: float, v_max: float, preserve_speed: bool = True) -> np.ndarray:
+    """p_dot(t + dt) = p_dot(t) + F dt, with |F| <= F_max and |p_dot| <= v_max; (3,) array.
 
     With ``preserve_speed`` the part of F orthogonal to p_dot (the zero-work fields) turns p_dot by
     the angle |F_perp| dt / |p_dot| (at most pi/2 per step) instead of adding to it: explicit Euler
-    grows the speed as |v + F_perp dt|^2 = v^2 + |F_perp|^2 dt^2 (mfi_notes item 10).
+    grows the speed as |v + F_perp dt|^2 = v^2 + |F_perp|^2 dt^2 (docs/navigation.md, "Integration").
     """
-    return np.array(_integrate_f(_f3(v), _f3(F), dt, F_max, v_max, preserve_speed))
-
-
-# --- the same fields in plain floats (the policies' hot path) -----------------------------------------
-# A numpy call costs ~1 us on 3-vectors, the float arithmetic of a whole 3-vector operation less. These
-# mirror the numpy definitions above operation by operation (same formulas, same branches and
-# thresholds; rare branches call the numpy functions themselves) and return numpy arrays.
-def _f3(v) -> list:
-    """A 3-vector as a list of Python floats."""
-    if type(v) is np.ndarray:
-        return v.tolist()
-    a, b, c = v
-    return [float(a), float(b), float(c)]
-
-
-def _unit_f(x, y, z):
-    """:func:`unit` on floats: ((x, y, z) / s, s), or ((0, 0, 0), 0) when s <= 1e-12."""
-    s = math.sqrt(x * x + y * y + z * z)
-    if s <= _EPS:
-        return (0.0, 0.0, 0.0), 0.0
-    return (x / s, y / s, z / s), s
-
-
-def _rotation_to_f(r, u, hint):
-    """:func:`rotation_to` on float triples, as rows; None for the antiparallel rule (rare)."""
-    r0, r1, r2 = r
-    u0, u1, u2 = u
-    c = r0 * u0 + r1 * u1 + r2 * u2
-    w0, w1, w2 = r1 * u2 - r2 * u1, r2 * u0 - r0 * u2, r0 * u1 - r1 * u0
-    if c >= 0.0:
-        d = 1.0 + c                   # I + hat(w) + hat(w)^2 / (1 + cos phi)
-        return (1.0 + (-w2 * w2 - w1 * w1) / d, -w2 + (w1 * w0) / d, w1 + (w2 * w0) / d,
-                w2 + (w0 * w1) / d, 1.0 + (-w2 * w2 - w0 * w0) / d, -w0 + (w2 * w1) / d,
-                -w1 + (w0 * w2) / d, w0 + (w1 * w2) / d, 1.0 + (-w1 * w1 - w0 * w0) / d)
-    (h0, h1, h2), sw = _unit_f(w0, w1, w2)
-    if not sw > _ANTI_EPS:
-        return None
-    k = 1.0 - c                       # I + hat(w) + (1 - cos phi)(w_hat w_hat^T - I)
-    return (1.0 + k * (h0 * h0 - 1.0), -w2 + k * (h0 * h1), w1 + k * (h0 * h2),
-            w2 + k * (h1 * h0), 1.0 + k * (h1 * h1 - 1.0), -w0 + k * (h1 * h2),
-            -w1 + k * (h2 * h0), w0 + k * (h2 * h1), 1.0 + k * (h2 * h2 - 1.0))
-
-
-def _geometric_control_f(v, r_g, r_ref, K_omega, v_eps=1e-9):
-    """:func:`geometric_control` on float triples (falls back to it in the rare branches)."""
-    u, speed = _unit_f(*v)
-    g, dist = _unit_f(*r_g)
-    if speed <= v_eps or dist == 0.0:
-        return (0.0, 0.0, 0.0)
-    Rv = _rotation_to_f(r_ref, u, g)
-    Rg = _rotation_to_f(r_ref, g, u)
-    if Rv is not None and Rg is not None:
-        a00, a01, a02, a10, a11, a12, a20, a21, a22 = Rg
-        b00, b01, b02, b10, b11, b12, b20, b21, b22 = Rv
-        # M = R_g^T R_v: only its skew part and trace enter so3_log.
-        m00 = a00 * b00 + a10 * b10 + a20 * b20
-        m11 = a01 * b01 + a11 * b11 + a21 * b21
-        m22 = a02 * b02 + a12 * b12 + a22 * b22
-        m01 = a00 * b01 + a10 * b11 + a20 * b21
-        m02 = a00 * b02 + a10 * b12 + a20 * b22
-        m10 = a01 * b00 + a11 * b10 + a21 * b20
-        m12 = a01 * b02 + a11 * b12 + a21 * b22
-        m20 = a02 * b00 + a12 * b10 + a22 * b20
-        m21 = a02 * b01 + a12 * b11 + a22 * b21
-        s0, s1, s2 = m21 - m12, m02 - m20, m10 - m01          # vee(M - M^T) = 2 sin(beta) a
-        sin2 = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
-        beta = math.atan2(sin2, m00 + m11 + m22 - 1.0)
-        if beta < 1e-4:
-            k = 0.5 + beta * beta / 12.0
-        elif math.pi - beta > _PI_EPS:
-            k = beta / sin2
-        else:
-            k = None
-        if k is not None:
-            w0, w1, w2 = -K_omega * (k * s0), -K_omega * (k * s1), -K_omega * (k * s2)   # w_g
-            x0 = a00 * w0 + a01 * w1 + a02 * w2                   # w_ref = R_g w_g
-            x1 = a10 * w0 + a11 * w1 + a12 * w2
-            x2 = a20 * w0 + a21 * w1 + a22 * w2
-            v0, v1, v2 = v
-            return (x1 * v2 - x2 * v1, x2 * v0 - x0 * v2, x0 * v1 - x1 * v0)
-    return tuple(geometric_control(np.array(v), np.array(r_g), np.array(r_ref), K_omega, v_eps).tolist())
-
-
-def _current_f(l_a, n, head_on_sin, hint):
-    """:func:`artificial_current` on float triples."""
-    a0, a1, a2 = l_a
-    n0, n1, n2 = n
-    d = a0 * n0 + a1 * n1 + a2 * n2
-    o0, o1, o2 = a0 - d * n0, a1 - d * n1, a2 - d * n2
-    s = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
-    if s >= head_on_sin:
-        return (o0, o1, o2)
-    if s > 1e-9:
-        t = (o0 / s, o1 / s, o2 / s)
-    else:
-        t = perpendicular(np.array(n), None if hint is None else np.array(hint)).tolist()
-    return (head_on_sin * t[0], head_on_sin * t[1], head_on_sin * t[2])
-
-
-def _boundary_f(l_a, l_o, cf):
-    """:func:`boundary_field` on float triples, cf = c f."""
-    a0, a1, a2 = l_a
-    o0, o1, o2 = l_o
-    d = a0 * o0 + a1 * o1 + a2 * o2
-    return (cf * (o0 - d * a0), cf * (o1 - d * a1), cf * (o2 - d * a2))
-
-
-def _integrate_f(v, F, dt, F_max, v_max, preserve_speed):
-    """:func:`integrate_velocity` on float triples; returns a float triple."""
-    F0, F1, F2 = F
+    F0, F1, F2 = _f3(F)
     f = math.sqrt(F0 * F0 + F1 * F1 + F2 * F2)
     if f > F_max:
         k = F_max / f
         F0, F1, F2 = F0 * k, F1 * k, F2 * k
-    v0, v1, v2 = v
+    v0, v1, v2 = _f3(v)
     s = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     done = False
     if preserve_speed and s > 1e-9:
         u0, u1, u2 = v0 / s, v1 / s, v2 / s
         fpar = F0 * u0 + F1 * u1 + F2 * u2
-        (e0, e1, e2), fp = _unit_f(F0 - fpar * u0, F1 - fpar * u1, F2 - fpar * u2)
+        (e0, e1, e2), fp = unit(F0 - fpar * u0, F1 - fpar * u1, F2 - fpar * u2)
         if fp > 0.0:
             a = min(fp * dt / s, 0.5 * math.pi)
             ca, sa, fd = math.cos(a), math.sin(a), fpar * dt
@@ -505,8 +339,8 @@ def _integrate_f(v, F, dt, F_max, v_max, preserve_speed):
     sn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
     if sn > v_max:
         k = v_max / sn
-        return (n0 * k, n1 * k, n2 * k)
-    return (n0, n1, n2)
+        return np.array([n0 * k, n1 * k, n2 * k])
+    return np.array([n0, n1, n2])
 
 
 def _arr_or_none(t):

@@ -68,9 +68,9 @@ def run(policy, goal, obstacles=(), steps: int = 3000, q0=None, base0=None, cuto
     """Close the loop for ``steps`` control steps and report.
 
     Args:
-        policy: an MFI/APF policy (its ``arm``, ``dt``, ``points``).  goal: (3,), m.
+        policy: an MFI/APF policy (its ``arm``, ``dt``, ``points``, ``sensing``).  goal: (3,), m.
         obstacles: sequence of :class:`Box`.  q0: initial chambers (default l_min, the arm's start).
-        base0: initial planar-base position (default 0).  cutoff: sensing range (default r_l2).
+        base0: initial planar-base position (default 0).  cutoff: sensing range (default the policy's r_l2).
         goal_tol: tip error counted as "reached", m.
         sense_body: False blinds the body points (only the tip senses): the whole-body term is off.
     Returns:
@@ -79,7 +79,7 @@ def run(policy, goal, obstacles=(), steps: int = 3000, q0=None, base0=None, cuto
         final_error, min_clearance, q (final command).
     """
     arm = policy.arm
-    cutoff = policy.params.r_l2 if cutoff is None else cutoff
+    cutoff = policy.sensing.range if cutoff is None else cutoff
     q = np.array(arm.q_min if q0 is None else q0, float)
     base = np.zeros(2) if base0 is None else np.asarray(base0, float)
     pts = [(arm.n_segments, 1.0)] + list(policy.points)
@@ -154,7 +154,7 @@ def benchmark(policy, steps: int = 2000, scene=None) -> float:
     call = policy.__call__
 
     class Timed:
-        arm, dt, params, points = policy.arm, policy.dt, policy.params, policy.points
+        arm, dt, params, points, sensing = policy.arm, policy.dt, policy.params, policy.points, policy.sensing
 
         def reset(self):
             policy.reset()

@@ -4,7 +4,7 @@ Tip: Eq. (18) (boundary following (8)-(9), avoidance (10)-(11), geometric headin
 (14)-(16), speed control (17), PD (13) near the goal). Body: Eq. (20) on the active point closest
 to a sensed obstacle. Both go through the limit-aware task priority of Eqs. (22)-(25).
 
-    policy = MFIPolicy(arm, dt=0.01, params=None)   # params: MFIParams or a dict of overrides
+    policy = MFIPolicy(arm, dt=0.01, sensing=task.sensing, params=None)   # params: MFIParams or a dict
     policy.reset()
     action = policy(observation)                    # or a dm_control TimeStep
 """
