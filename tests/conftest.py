@@ -6,4 +6,4 @@ import pathlib
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
-SPEC_DIR = REPO.parent / "shared" / "spec"
+DATA_DIR = REPO / "tests" / "data"     # the modal kinematics test vectors (modal_vectors.json)

@@ -47,6 +47,19 @@ def test_observations_match_spec_and_are_finite(domain, task):
 
 
 @pytest.mark.parametrize("domain,task", TASKS)
+def test_the_environment_and_every_policy_sense_alike(domain, task):
+    # One Sensing object, the task's: the environment's active points and range are the policies'.
+    from mjsoft.episode import make_policy
+
+    env = _env(domain, task, "kinematic")
+    spec_task = env.task.spec_task
+    assert env.task.cutoff == spec_task.sensing.range
+    for controller in ("mfi", "apf"):
+        pol = make_policy(controller, spec_task)
+        assert pol.sensing == spec_task.sensing and tuple(pol.points) == env.task.points
+
+
+@pytest.mark.parametrize("domain,task", TASKS)
 def test_action_spec_from_the_arm(domain, task):
     env = _env(domain, task, "kinematic")
     spec = env.action_spec()

@@ -56,6 +56,19 @@ def test_documented_user_scenes_load_and_round_trip(path, tmp_path):
     assert load_task(write(tmp_path, task.to_toml())) == task
 
 
+def test_sensing_table_and_its_defaults(tmp_path):
+    from mjsoft.navigation import Sensing
+
+    assert load_task(write(tmp_path, GOOD)).sensing == Sensing() == Sensing(3, 0.06, None)
+    text = GOOD + "\n[sensing]\nactive_points_per_segment = 4\nrange = 0.05\nmargin = 0.01\n"
+    task = load_task(write(tmp_path, text))
+    assert task.sensing == Sensing(active_points_per_segment=4, range=0.05, margin=0.01)
+    assert load_task(write(tmp_path, task.to_toml())) == task
+    # The shared settings of [controller] reach APF, the sensing reaches neither as a parameter.
+    task = load_task(write(tmp_path, GOOD + "\n[controller]\ndamping = 0.03\nv_d = 0.01\n"))
+    assert task.controller_overrides("apf") == {"damping": 0.03}
+
+
 def test_defaults_and_sampling(tmp_path):
     task = load_task(write(tmp_path, GOOD))
     np.testing.assert_array_equal(task.start_q, task.arm.q_min)
@@ -134,12 +147,19 @@ BAD = [
     (GOOD.replace('base = "fixed"', 'base = "planar"').replace("[0.2, 0.0, 0.3]", "[1.0, 0.0, 0.7]"),
      "goal.position", "reach"),
     (GOOD.replace("duration = 5.0", "duration = 5.0\nsettle_time = 5.0"), "settle_time", "shorter than duration"),
-    (GOOD + "\n[controller.apf]\nr_l2 = 0.1\n", "controller.apf.r_l2", "set it in [controller]"),
+    (GOOD + "\n[controller]\nr_l2 = 0.1\n", "controller.r_l2", "unknown"),           # a [sensing] key
     (GOOD + "\n[controller.apf]\nactive_points_per_segment = 2\n", "controller.apf.active_points_per_segment",
-     "set it in [controller]"),
+     "unknown"),
+    (GOOD + "\n[sensing]\nrange = 0.0\n", "sensing.range", "positive"),
+    (GOOD + "\n[sensing]\nrange = 0.015\n", "controller.r_l1", "below the sensing range"),
+    (GOOD + "\n[sensing]\nrange = 0.05\n[controller.apf]\nr_l1 = 0.05\n", "controller.apf.r_l1",
+     "below the sensing range"),
+    (GOOD + "\n[sensing]\nmargin = -0.01\n", "sensing.margin", "non-negative"),
+    (GOOD + "\n[sensing]\nactive_points_per_segment = 3.5\n", "sensing.active_points_per_segment", "integer"),
+    (GOOD + "\n[sensing]\ncutoff = 0.05\n", "sensing.cutoff", "unknown"),
     (GOOD + "\n[controller]\ndamping = 0.0\n", "controller.damping", "positive"),
     (GOOD.replace("duration = 5.0", "duration = 5.0\ncontrol_dt = 1e-300"), "control_dt", "at least"),
-    (GOOD + "\n[controller]\nactive_points_per_segment = 100000000\n", "controller.active_points_per_segment",
+    (GOOD + "\n[sensing]\nactive_points_per_segment = 100000000\n", "sensing.active_points_per_segment",
      "1 .. 20"),
     (GOOD + "\n[controller]\nv_d = " + "9" * 400 + "\n", "controller.v_d", "finite"),
     (GOOD.replace("duration = 5.0", "duration = " + "9" * 400), "duration", "finite"),

@@ -1,4 +1,5 @@
-"""Task-priority redundancy resolution (Eqs. (22)-(25)), damped pseudo-inverse, actuator limits."""
+"""Task-priority redundancy resolution (Eqs. (22)-(25)), damped pseudo-inverse, actuator limits, and
+the fast kernels (Cholesky, Cholesky-QR, the float box solver) against their SVD/numpy definitions."""
 
 import numpy as np
 import pytest
@@ -6,7 +7,12 @@ from scipy.optimize import lsq_linear
 
 from mjsoft import kinematics
 from mjsoft.arm import load_arm
+from mjsoft.navigation import APFPolicy, MFIPolicy, policy
+from mjsoft.navigation import _small_linalg as la
+from mjsoft.navigation import kinematic_sim as ks
 from mjsoft.navigation import redundancy as rd
+
+from . import reference as ref
 
 ARM = load_arm("sim3")
 TIP = (3, 1.0)
@@ -32,11 +38,17 @@ def test_damped_pinv_is_bounded_near_singularity():
     V, _ = np.linalg.qr(rng.normal(size=(9, 9)))
     for sigma_min in [1.0, 1e-2, 1e-4, 1e-8, 0.0]:
         J = U @ np.diag([30.0, 2.0, sigma_min]) @ V[:3]
-        P = rd.dls_pinv(J, MU)
+        P = la.dls_pinv(J, MU)
         assert np.linalg.norm(P, 2) <= 1 / (2 * MU) + 1e-9
         assert np.all(np.isfinite(P))
     J = U @ np.diag([30.0, 2.0, 1.0]) @ V[:3]             # well conditioned: close to the true pinv
-    np.testing.assert_allclose(rd.dls_pinv(J, MU), np.linalg.pinv(J), atol=1e-3)
+    np.testing.assert_allclose(la.dls_pinv(J, MU), np.linalg.pinv(J), atol=1e-3)
+
+
+def _unbounded(J_t, v_t, J_b=None, v_b=None, lam=0.0, z=None):
+    """resolve with a box that never binds: Eqs. (22)-(24) as they stand."""
+    big = np.full(J_t.shape[1], np.inf)
+    return rd.resolve(J_t, v_t, -big, big, J_b=J_b, pdot_b=v_b, lam_b=lam, z=z, damping=MU)[0]
 
 
 def test_task_priority_tracks_tip_and_uses_null_space():
@@ -46,11 +58,12 @@ def test_task_priority_tracks_tip_and_uses_null_space():
     v_t = np.array([0.01, -0.005, 0.002])
     v_b = np.array([-0.01, 0.01, 0.0])
     z = np.full(9, 0.01)
-    qt, low = rd.task_priority(J_t, v_t, J_b, v_b, 1.0, z, MU)
-    np.testing.assert_allclose(J_t @ (qt + low), v_t, atol=2e-6)        # tip task unchanged
+    qt = _unbounded(J_t, v_t)
+    qd = _unbounded(J_t, v_t, J_b, v_b, 1.0, z)
+    np.testing.assert_allclose(J_t @ qd, v_t, atol=2e-6)               # tip task unchanged
     err0 = np.linalg.norm(J_b @ qt - v_b)
-    assert np.linalg.norm(J_b @ (qt + low) - v_b) < 0.5 * err0          # body task improved
-    _, low0 = rd.task_priority(J_t, v_t, J_b, v_b, 0.0, z, MU)          # lambda_b = 0: Eq. (23) only
+    assert np.linalg.norm(J_b @ qd - v_b) < 0.5 * err0                 # body task improved
+    low0 = _unbounded(J_t, v_t, J_b, v_b, 0.0, z) - qt                 # lambda_b = 0: Eq. (23) only
     np.testing.assert_allclose(J_t @ low0, 0.0, atol=2e-6)
 
 
@@ -82,7 +95,7 @@ def test_limit_aware_resolution_tracks_the_tip_on_the_bound():
     # bends with the other chambers instead and tracks it.
     q, J_t, lo, hi = _at_lmin()
     v = np.array([0.02, 0.0, 0.0006])             # feasible: v_z >~ 0.024 |v_xy| at the straight pose
-    assert (rd.dls_pinv(J_t, MU) @ v).min() < 0
+    assert (la.dls_pinv(J_t, MU) @ v).min() < 0
     clip, _ = rd.resolve(J_t, v, lo, hi, damping=MU, limits="clip")
     aware, info = rd.resolve(J_t, v, lo, hi, damping=MU)
     assert np.all(aware >= lo) and np.all(aware <= hi)
@@ -92,7 +105,7 @@ def test_limit_aware_resolution_tracks_the_tip_on_the_bound():
     # A goal below: every rate of J+ p is negative, clipping stalls; the limit-aware resolution
     # gives the best feasible motion (sideways, the optimum of the box problem).
     v = np.array([0.02, 0.0, -0.005])
-    assert (rd.dls_pinv(J_t, MU) @ v).max() < 0
+    assert (la.dls_pinv(J_t, MU) @ v).max() < 0
     clip, _ = rd.resolve(J_t, v, lo, hi, damping=MU, limits="clip")
     aware, _ = rd.resolve(J_t, v, lo, hi, damping=MU)
     np.testing.assert_allclose(clip, 0.0)
@@ -120,9 +133,9 @@ def test_limit_aware_resolution_with_body_and_z_stays_in_the_box():
     Jp2 = jac(q2)
     lo2, hi2 = (ARM.q_min - q2) / 0.01, (ARM.q_max - q2) / 0.01
     qd2, info2 = rd.resolve(Jp2[0], v_t, lo2, hi2, J_b=Jp2[1], pdot_b=v_b, lam_b=0.7, z=z, damping=MU)
-    qt, low = rd.task_priority(Jp2[0], v_t, Jp2[1], v_b, 0.7, z, MU)
+    qt, low = ref.task_priority(Jp2[0], v_t, Jp2[1], v_b, 0.7, z, MU)
     assert not info2["limits_bound"]
-    np.testing.assert_allclose(qd2, qt + low)
+    np.testing.assert_allclose(qd2, qt + low, rtol=0, atol=1e-11)
 
 
 def test_tip_only_mode_ignores_body_and_z():
@@ -131,7 +144,7 @@ def test_tip_only_mode_ignores_body_and_z():
     big = np.full(9, 10.0)
     qd, _ = rd.resolve(Jp[0], np.array([0.01, 0, 0]), -big, big, J_b=Jp[1], pdot_b=np.ones(3), lam_b=1.0,
                        z=np.ones(9), damping=MU, tip_only=True)
-    np.testing.assert_allclose(qd, rd.dls_pinv(Jp[0], MU) @ np.array([0.01, 0, 0]))
+    np.testing.assert_allclose(qd, la.dls_pinv(Jp[0], MU) @ np.array([0.01, 0, 0]))
 
 
 def test_box_dls_warm_start_gives_the_same_optimum():
@@ -198,3 +211,96 @@ def test_guard_project_several_rows_matches_the_reference():
         assert np.all(q >= lo) and np.all(q <= hi)
         assert np.all(G @ q <= b + 1e-9)
         np.testing.assert_allclose(q, _qp_reference(q0, G, b, lo, hi), atol=1e-6)
+
+
+# --- the fast kernels against their definitions ------------------------------------------------
+def jacobians(count, seed=0):
+    rng = np.random.default_rng(seed)
+    return [tuple(jac(rng.uniform(ARM.q_min, ARM.q_max))) for _ in range(count)]
+
+
+def test_projector_and_pinv_match_the_svd_on_column_subsets():
+    rng = np.random.default_rng(1)
+    for J_t, _ in jacobians(40):
+        for nf in range(1, 10):
+            J = J_t[:, np.sort(rng.choice(9, nf, replace=False))]
+            np.testing.assert_allclose(la.null_projector(J), ref.svd_projector(J), rtol=0, atol=1e-12)
+            # A backward-stable solve of J J^T + mu^2 I is exact to ~eps times its condition number
+            # (s_max^2 + mu^2) / mu^2.
+            P = ref.svd_pinv(J, MU)
+            cond = (np.linalg.norm(J, 2) ** 2 + MU * MU) / (MU * MU)
+            np.testing.assert_allclose(la.dls_pinv(J, MU), P, rtol=0, atol=1e-15 * cond * np.abs(P).max())
+
+
+@pytest.mark.parametrize("sigma_min", [1.0, 1e-3, 1e-6, 1e-9, 1e-12, 0.0])
+def test_projector_of_ill_conditioned_and_rank_deficient_matrices(sigma_min):
+    rng = np.random.default_rng(2)
+    U, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    for n in (1, 2, 3, 4, 9):
+        V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+        s = np.array([3.0, 0.5, sigma_min])[: min(3, n)]
+        J = U[:, : s.size] @ np.diag(s) @ V[: s.size]
+        np.testing.assert_allclose(la.null_projector(J), ref.svd_projector(J), rtol=0, atol=1e-9)
+    assert np.all(la.null_projector(np.zeros((3, 4))) == np.eye(4))
+
+
+def test_unbounded_resolution_matches_the_svd_definition():
+    rng = np.random.default_rng(3)
+    for J_t, J_b in jacobians(30, seed=4):
+        v_t, v_b, z = rng.normal(size=3) * 0.02, rng.normal(size=3) * 0.02, rng.normal(size=9) * 0.01
+        lam = float(rng.uniform(0.05, 1.0))
+        qt0, low0 = ref.task_priority(J_t, v_t, J_b, v_b, lam, z, MU)
+        np.testing.assert_allclose(_unbounded(J_t, v_t), qt0, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(_unbounded(J_t, v_t, J_b, v_b, lam, z), qt0 + low0, rtol=0, atol=1e-11)
+
+
+def closed_loop_resolve_inputs(cls, steps=400):
+    """The arguments of every resolve call in a closed loop of scene (a) (and the free-space goal)."""
+    calls = []
+    orig = policy.resolve
+
+    def spy(*a, **k):
+        calls.append((a, k))
+        return orig(*a, **k)
+
+    policy.resolve = spy
+    try:
+        goal, obstacles = ks.scene_a()
+        ks.run(cls(ARM), goal, obstacles, steps=steps)
+        ks.run(cls(ARM), goal, (), steps=steps // 2)
+    finally:
+        policy.resolve = orig
+    return calls
+
+
+@pytest.mark.parametrize("cls", [MFIPolicy, APFPolicy])
+def test_resolve_on_closed_loop_inputs_matches_the_svd_and_numpy_routes(cls, monkeypatch):
+    calls = closed_loop_resolve_inputs(cls)
+    fast = [rd.resolve(*a, **k) for a, k in calls]
+    # Reference routes: every projector from the SVD, the box problem by the numpy loop.
+    monkeypatch.setattr(rd, "null_projector", lambda J, JJt=None, zero=None: ref.svd_projector(J))
+    monkeypatch.setattr(rd, "box_dls3", lambda *a: None)
+    for (a, k), (q, info) in zip(calls, fast):
+        q0, info0 = rd.resolve(*a, **k)
+        np.testing.assert_allclose(q, q0, rtol=0, atol=1e-11)
+        assert info["n_saturated"] == info0["n_saturated"] and info["limits_bound"] == info0["limits_bound"]
+        if info0["warm"] is not None:
+            assert all((w == w0).all() for w, w0 in zip(info["warm"], info0["warm"]))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_float_box_solver_matches_the_numpy_loop(seed, monkeypatch):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(3, 9)) * rng.uniform(0.1, 30, size=9)
+    b = rng.normal(size=3)
+    lo = -rng.uniform(0, 0.05, 9) * (rng.uniform(size=9) > 0.4)
+    hi = rng.uniform(0.01, 0.1, 9)
+    hi[0] = np.inf
+    warm = (rng.uniform(size=9) < 0.3, rng.uniform(size=9) < 0.3)
+    out = [rd.box_dls(A, b, lo, hi, MU), rd.box_dls(A, b, lo, hi, MU, warm=warm)]
+    monkeypatch.setattr(rd, "box_dls3", lambda *a: None)
+    loop = [rd.box_dls(A, b, lo, hi, MU), rd.box_dls(A, b, lo, hi, MU, warm=warm)]
+    cond = (np.linalg.norm(A, 2) ** 2 + MU * MU) / (MU * MU)     # of the damped solves (~1e6 here)
+    for (x, sat), (x0, sat0) in zip(out, loop):
+        np.testing.assert_allclose(x, x0, rtol=0, atol=1e-15 * cond * np.abs(x0).max())
+        assert (sat == sat0).all()

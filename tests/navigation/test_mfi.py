@@ -8,7 +8,7 @@ import pytest
 from mjsoft import kinematics
 from mjsoft.arm import load_arm
 from mjsoft.errors import MjsoftError
-from mjsoft.navigation import MFIParams, MFIPolicy
+from mjsoft.navigation import MFIParams, MFIPolicy, Sensing
 from mjsoft.navigation import kinematic_sim as ks
 
 SIM3 = load_arm("sim3")
@@ -62,9 +62,10 @@ def test_params_from_dict_and_errors():
     with pytest.raises(MjsoftError) as e:
         MFIPolicy(SIM3, params={"v_desired": 0.01})
     assert e.value.key == "v_desired" and "unknown" in str(e.value)
-    with pytest.raises(MjsoftError) as e:
-        MFIParams.from_dict({"r_l1": 0.07})
-    assert e.value.key == "r_l1"
+    with pytest.raises(MjsoftError) as e:                       # Eq. (25) needs r_l1 < r_l2
+        MFIPolicy(SIM3, params={"r_l1": 0.07})
+    assert e.value.key == "r_l1" and "sensing range" in str(e.value)
+    MFIPolicy(SIM3, sensing={"range": 0.08}, params={"r_l1": 0.07})
     with pytest.raises(MjsoftError) as e:
         MFIParams(mode="both")
     assert e.value.key == "mode"
@@ -77,14 +78,19 @@ def test_params_from_dict_and_errors():
         MFIPolicy(SIM3)(obs)
     assert e.value.key == "goal"
     np.testing.assert_allclose(MFIParams(r_ref=(0, 0, -2)).r_ref, (0, 0, -1))
-    with pytest.raises(MjsoftError) as e:                       # active points must match m
-        MFIPolicy(SIM3, params={"active_points_per_segment": 4})(observation(SIM3))
-    assert e.value.key == "body_points"
+    for bad in ({"active_points_per_segment": 0}, {"active_points_per_segment": 2.0}, {"range": 0.0},
+                {"margin": -0.001}, {"range": float("nan")}):
+        with pytest.raises(MjsoftError) as e:
+            MFIPolicy(SIM3, sensing=bad)
+        assert e.value.key == next(iter(bad))
+    with pytest.raises(MjsoftError) as e:                       # sensing is the sensor's, not a parameter
+        MFIPolicy(SIM3, params={"active_points_per_segment": 4})
+    assert e.value.key == "active_points_per_segment" and "unknown" in str(e.value)
 
 
 def test_defaults_are_the_values_that_worked():
     p = MFIParams()
-    assert (p.r_l2, p.r_l1, p.v_d, p.K_v, p.K_omega, p.r_ref, p.r_gl, p.K_P, p.K_D, p.c, p.r_l, p.c_perp,
+    assert (Sensing().range, p.r_l1, p.v_d, p.K_v, p.K_omega, p.r_ref, p.r_gl, p.K_P, p.K_D, p.c, p.r_l, p.c_perp,
             p.r_b, p.damping, p.K_pz_norm, p.K_Dz, p.F_max, p.z_max) == (
         0.06, 0.02, 0.02, 2.0, 1.0, (0.0, 0.0, -1.0), 0.03, 1.0, 2.0, 0.09, 0.05, 3e-6, 0.03, 0.02, 0.25,
         1.0, 0.5, 0.02)
@@ -97,6 +103,16 @@ def test_sensing_beyond_r_l2_is_ignored_and_active_point_chosen():
     far = {0: obs["tip_position"] + [0.07, 0, 0]}
     pol(observation(SIM3, sensed=far))
     assert pol.last_info["r_tip"] == np.inf and pol.last_info["active_index"] == -1
+    # The range is the sensing's: 4 cm is seen inside 6 cm (lambda_b of Eq. (25) between 0 and 1),
+    # not inside 3 cm.
+    seen = {0: obs["tip_position"] + [0.04, 0, 0], 4: bp[3] + [0.04, 0, 0]}
+    for r_l2, inside in ((0.06, True), (0.03, False)):
+        pol = MFIPolicy(SIM3, sensing=Sensing(range=r_l2), params={"r_l1": 0.02})
+        pol(observation(SIM3, sensed=seen))
+        assert (pol.last_info["active_index"] == 3) == inside and np.isfinite(pol.last_info["r_tip"]) == inside
+        assert (0.0 < pol.last_info["lambda_b"] < 1.0) == inside
+    # Denser active points: the policy's points are the sensor's.
+    assert MFIPolicy(SIM3, sensing={"active_points_per_segment": 5}).points == kinematics.active_points(SIM3, 5)
     pol.reset()
     near = {3: bp[2] + [0.04, 0, 0], 5: bp[4] + [0.015, 0, 0]}
     pol(observation(SIM3, sensed=near))
@@ -297,7 +313,7 @@ def test_stall_rule_realigns_an_undeliverable_tip_velocity():
 
 def test_stall_rule_frees_a_straight_arm_held_by_the_fields():
     # A block in front of the straight arm at the tip's height, the goal below the start: the fields
-    # settle on a downward tip velocity that a straight arm on l_min cannot deliver (mfi_notes item 9).
+    # settle on a downward tip velocity that a straight arm on l_min cannot deliver (docs/navigation.md, note 9).
     # The paper's pure integration never leaves the start; the stall rule goes round and reaches the goal.
     goal = np.array([0.1642, 0.0507, 0.3793])
     block = [ks.Box((0.06, 0.0234, 0.4344), (0.055, 0.055, 0.055))]
@@ -317,7 +333,7 @@ def test_slow_turning_rule_lets_the_tip_settle_beside_an_obstacle():
     from mjsoft import tasks
     from mjsoft.episode import run_episode
 
-    path = pathlib.Path(__file__).resolve().parents[1] / "docs" / "scenes" / "sweep" / "sphere_above_aside.toml"
+    path = pathlib.Path(__file__).resolve().parents[2] / "docs" / "scenes" / "sweep" / "sphere_above_aside.toml"
     task = dataclasses.replace(tasks.load_task(path), duration=35.0)
     ends = {}
     for cap in (True, False):
