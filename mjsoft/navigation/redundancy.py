@@ -149,7 +149,7 @@ def _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low, 
         else:
             low = np.zeros(n)
             if use.any():
-                # task_priority over the free chambers with a zero tip target: q_dot_t = 0 and
+                # Eqs. (22)-(23) over the free chambers with a zero tip target: q_dot_t = 0 and
                 # p_b - J_b q_dot_t = pb, so only the projector of the restricted J_t is needed.
                 # A zero projector (as many free chambers as the tip task has rows, or fewer) leaves
                 # these terms exactly zero.
@@ -198,6 +198,7 @@ def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, dampin
         out = box_dls3(A.tolist(), b.tolist(), lo.tolist(), hi.tolist(), damping * damping, max_iter, warm)
         if out is not None:
             return np.array(out[0]), np.array([s_i != 0 for s_i in out[1]])
+    # More rows (the guard's barriers stacked on the tip task): the same method on numpy arrays.
     x = np.minimum(np.maximum(0.0, lo), hi)                 # clip(0, lo, hi)
     if warm is None:
         at_lo = np.zeros(n, bool)
