@@ -102,7 +102,7 @@ def avoidance_field(l_a, n, l_o, f: float) -> tuple:
     """
     dn = l_a[0] * n[0] + l_a[1] * n[1] + l_a[2] * n[2]
     do = l_a[0] * l_o[0] + l_a[1] * l_o[1] + l_a[2] * l_o[2]
-    return tuple(f * (dn * l_o[i] - do * n[i]) for i in range(3))
+    return (f * (dn * l_o[0] - do * n[0]), f * (dn * l_o[1] - do * n[1]), f * (dn * l_o[2] - do * n[2]))
 
 
 def body_weights(r_ag, r_o, l_o, d_goal: float, r_l: float) -> tuple[int, int, int, int]:
@@ -230,18 +230,18 @@ def mfi_tip_field(p, v, p_g, r_o, prm) -> tuple:
             if prm.avoid_turn_cap and speed < prm.v_d:
                 f *= speed / prm.v_d       # slow-turning rule (docs/navigation.md, "Integration")
             F_a = avoidance_field(l_a, n, l_o, f)                            # (10)
-    F_o = tuple(F[i] + F_a[i] for i in range(3)) if F is not None else (0.0, 0.0, 0.0)  # (12)
+    F_o = (F[0] + F_a[0], F[1] + F_a[1], F[2] + F_a[2]) if F is not None else (0.0, 0.0, 0.0)  # (12)
     if dist_g >= prm.r_gl:
         F_gc = geometric_control(v, r_g, prm.r_ref, prm.K_omega)            # (14)-(16)
         k = -prm.K_v * (speed - prm.v_d)
         F_v = (k * l_a[0], k * l_a[1], k * l_a[2])                           # (17)
-        F_t = tuple(F_o[i] + F_gc[i] + F_v[i] for i in range(3))
+        F_t = (F_o[0] + F_gc[0] + F_v[0], F_o[1] + F_gc[1] + F_v[1], F_o[2] + F_gc[2] + F_v[2])
         F_pd = None
     else:
         F_gc = F_v = None
         K_P, K_D = prm.K_P, prm.K_D                                          # (13)
         F_pd = (-K_P * (p0 - g0) - K_D * v[0], -K_P * (p1 - g1) - K_D * v[1], -K_P * (p2 - g2) - K_D * v[2])
-        F_t = tuple(F_o[i] + F_pd[i] for i in range(3))
+        F_t = (F_o[0] + F_pd[0], F_o[1] + F_pd[1], F_o[2] + F_pd[2])
     arr = _arr_or_none
     return np.array(F_t), {"F": arr(F), "F_a": arr(F_a), "F_gc": arr(F_gc), "F_v": arr(F_v),
                            "F_pd": arr(F_pd), "l_o": arr(l_o), "r_tip": r, "pd": F_pd is not None}

@@ -167,16 +167,14 @@ class ReactivePolicy:
         if self.tip_only or not any(vl[1:]):
             return r_o_tip, k, r_body, guarded
         best = math.inf
-        r2s = []
+        r2s = {}
         for i, b in enumerate(body.tolist()):
-            r2 = math.inf
             if vl[i + 1]:
                 s0, s1, s2 = sl[i + 1]
                 d0, d1, d2 = s0 - b[0], s1 - b[1], s2 - b[2]
-                r2 = d0 * d0 + d1 * d1 + d2 * d2
+                r2s[i] = r2 = d0 * d0 + d1 * d1 + d2 * d2
                 if r2 < best:                     # the first of equal minima, as argmin
                     k, best = i, r2
-            r2s.append(r2)
         if k >= 0:
             r_body = math.sqrt(best)
             if r_body >= self.r_l2:
@@ -185,7 +183,7 @@ class ReactivePolicy:
             guarded.append((k, r_body))
             if prm.guard_points == "all":
                 lim2 = prm.r_guard_on * prm.r_guard_on
-                guarded += [(i, math.sqrt(r2)) for i, r2 in enumerate(r2s) if i != k and r2 < lim2]
+                guarded += [(i, math.sqrt(r2)) for i, r2 in r2s.items() if i != k and r2 < lim2]
         return r_o_tip, k, r_body, guarded
 
     def _jacobians(self, k, guarded):

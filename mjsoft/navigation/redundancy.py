@@ -122,9 +122,7 @@ def resolve(J_t, pdot_t, lo, hi, *, J_b=None, pdot_b=None, lam_b=0.0, z=None, da
         else:
             sat = np.zeros(q.shape, bool)
             if not tip_ok:                    # step 1
-                qt, sat = box_dls(J_t, pdot_t, lo, hi, damping, warm=warm)
-                tol = 1e-12 * (1.0 + np.abs(qt))
-                ws = (sat & (qt <= lo + tol), sat & (qt >= hi - tol))
+                qt, sat, ws = box_dls(J_t, pdot_t, lo, hi, damping, warm=warm)
             q, n_sat, scale = _lower_tasks(J_t, qt, sat, lo, hi, J_b, pdot_b, lam_b, z, damping, has_low,
                                            low if tip_ok else None)
     res = J_t @ q - pdot_t
@@ -182,7 +180,7 @@ def _scale_limit(qt, low, lo, hi):
 
 
 def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, damping: float,
-            max_iter: int | None = None, warm: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+            max_iter: int | None = None, warm: tuple | None = None) -> tuple:
     """min |A x - b|^2 + mu^2 |x|^2 subject to lo <= x <= hi (primal active-set method).
 
     Starts from the feasible x = clip(0); each iteration re-solves the damped problem over the free
@@ -191,13 +189,19 @@ def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, dampin
     at the optimum in finitely many steps (bounded by max_iter, default 4n + 4).
     Args: A (k, n), b (k,), lo/hi (n,) with lo <= hi (infinite entries allowed); warm: optional
     (at_lo, at_hi) masks of a previous solution to start from (the same optimum, fewer iterations).
-    Returns (x (n,), saturated (n,) bool: columns held at a bound).
+    Returns (x (n,), saturated (n,) bool: columns held at a bound, the working set (at_lo, at_hi)
+    to start the next problem from).
     """
     k, n = A.shape
     if k == 3 and n:                                        # the float kernel (same steps, ~3x faster)
-        out = box_dls3(A.tolist(), b.tolist(), lo.tolist(), hi.tolist(), damping * damping, max_iter, warm)
+        lo_l, hi_l = lo.tolist(), hi.tolist()
+        out = box_dls3(A.tolist(), b.tolist(), lo_l, hi_l, damping * damping, max_iter, warm)
         if out is not None:
-            return np.array(out[0]), np.array([s_i != 0 for s_i in out[1]])
+            x, st = out
+            tol = [1e-12 * (1.0 + abs(x_i)) for x_i in x]
+            return np.array(x), np.array([s_i != 0 for s_i in st]), (
+                np.array([s_i != 0 and x_i <= a + t for s_i, x_i, a, t in zip(st, x, lo_l, tol)]),
+                np.array([s_i != 0 and x_i >= c - t for s_i, x_i, c, t in zip(st, x, hi_l, tol)]))
     # More rows (the guard's barriers stacked on the tip task): the same method on numpy arrays.
     x = np.minimum(np.maximum(0.0, lo), hi)                 # clip(0, lo, hi)
     if warm is None:
@@ -249,7 +253,9 @@ def box_dls(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, dampin
         if bad[j] <= tol:
             break
         at_lo[j] = at_hi[j] = False
-    return x, at_lo | at_hi
+    sat = at_lo | at_hi
+    tol = 1e-12 * (1.0 + np.abs(x))
+    return x, sat, (sat & (x <= lo + tol), sat & (x >= hi - tol))
 
 
 def _solve_dls(Af, r, mu2):

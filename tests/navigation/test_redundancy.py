@@ -74,7 +74,7 @@ def test_box_dls_matches_reference_solver(seed):
     b = rng.normal(size=3)
     lo = -rng.uniform(0, 0.05, 9) * (rng.uniform(size=9) > 0.4)
     hi = rng.uniform(0.01, 0.1, 9)
-    x, sat = rd.box_dls(A, b, lo, hi, MU)
+    x, sat, _ = rd.box_dls(A, b, lo, hi, MU)
     ref = lsq_linear(np.vstack([A, MU * np.eye(9)]), np.concatenate([b, np.zeros(9)]), bounds=(lo, hi),
                      tol=1e-14, lsmr_tol="auto", max_iter=1000)
     cost = lambda y: np.sum((A @ y - b) ** 2) + MU**2 * np.sum(y**2)   # noqa: E731
@@ -109,7 +109,7 @@ def test_limit_aware_resolution_tracks_the_tip_on_the_bound():
     clip, _ = rd.resolve(J_t, v, lo, hi, damping=MU, limits="clip")
     aware, _ = rd.resolve(J_t, v, lo, hi, damping=MU)
     np.testing.assert_allclose(clip, 0.0)
-    best, _ = rd.box_dls(J_t, v, lo, hi, MU)
+    best = rd.box_dls(J_t, v, lo, hi, MU)[0]
     np.testing.assert_allclose(aware, best)
     assert np.linalg.norm(J_t @ aware - v) < 0.3 * np.linalg.norm(v)
     assert (J_t @ aware)[0] > 0.015
@@ -125,7 +125,7 @@ def test_limit_aware_resolution_with_body_and_z_stays_in_the_box():
     z = np.full(9, 0.02)
     qd, info = rd.resolve(Jp[0], v_t, lo, hi, J_b=Jp[1], pdot_b=v_b, lam_b=1.0, z=z, damping=MU)
     assert np.all(qd >= lo - 1e-12) and np.all(qd <= hi + 1e-12)
-    best, _ = rd.box_dls(Jp[0], v_t, lo, hi, MU)
+    best = rd.box_dls(Jp[0], v_t, lo, hi, MU)[0]
     # The tip keeps its priority: as well tracked as by the tip task alone.
     assert np.linalg.norm(Jp[0] @ qd - v_t) <= np.linalg.norm(Jp[0] @ best - v_t) + 1e-6
     # When nothing binds, the result is Eqs. (22)-(24) unchanged.
@@ -152,11 +152,11 @@ def test_box_dls_warm_start_gives_the_same_optimum():
     A = rng.normal(size=(3, 9)) * 10
     lo, hi = np.zeros(9), np.full(9, 0.02)
     b = rng.normal(size=3) * 0.05
-    x0, sat = rd.box_dls(A, b, lo, hi, MU)
-    warm = (sat & (x0 <= lo), sat & (x0 >= hi))
+    x0, sat, warm = rd.box_dls(A, b, lo, hi, MU)
+    assert ((warm[0] | warm[1]) == sat).all()
     for b2 in (b, b * 1.01, -b):
-        ref, _ = rd.box_dls(A, b2, lo, hi, MU)
-        x, _ = rd.box_dls(A, b2, lo, hi, MU, warm=warm)
+        ref = rd.box_dls(A, b2, lo, hi, MU)[0]
+        x = rd.box_dls(A, b2, lo, hi, MU, warm=warm)[0]
         np.testing.assert_allclose(x, ref, atol=1e-12)
 
 
@@ -301,6 +301,6 @@ def test_float_box_solver_matches_the_numpy_loop(seed, monkeypatch):
     monkeypatch.setattr(rd, "box_dls3", lambda *a: None)
     loop = [rd.box_dls(A, b, lo, hi, MU), rd.box_dls(A, b, lo, hi, MU, warm=warm)]
     cond = (np.linalg.norm(A, 2) ** 2 + MU * MU) / (MU * MU)     # of the damped solves (~1e6 here)
-    for (x, sat), (x0, sat0) in zip(out, loop):
+    for (x, sat, ws), (x0, sat0, ws0) in zip(out, loop):
         np.testing.assert_allclose(x, x0, rtol=0, atol=1e-15 * cond * np.abs(x0).max())
-        assert (sat == sat0).all()
+        assert (sat == sat0).all() and all((w == w0).all() for w, w0 in zip(ws, ws0))
