@@ -187,8 +187,8 @@ class ReactivePolicy:
         return r_o_tip, k, r_body, guarded
 
     def _jacobians(self, k, guarded):
-        """Position Jacobians at the commanded q (one batched call): (J_t, J_b or None,
-        [(index, r, J)] of the guarded points)."""
+        """Position Jacobians of p(q, xi) of Eq. (21) (Sec. IV) at the commanded q, one batched call:
+        (J_t, J_b or None, [(index, r, J)] of the guarded points)."""
         q = self._q
         pts = [self._tip_point] if k < 0 else [self._tip_point, self.points[k]]
         extra = [i for i, _ in guarded if i != k]
