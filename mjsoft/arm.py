@@ -20,7 +20,7 @@ from mjsoft.errors import MjsoftError
 from mjsoft.pressure_map import MAPS
 
 BASES = ("fixed", "planar")
-BASE_RANGE = 1.0           # m, default planar-base travel (±) on x and y (the file's base_range)
+_BASE_RANGE = 1.0          # m, default planar-base travel (±) on x and y (the file's base_range)
 MAX_PERIOD = 0.1           # s, longest control period: each frame may step by slew_rate × period, so a long
                            # period means large pressure steps (and a slow watchdog)
 MAX_SIZE = 10.0            # m, bound on every segment dimension (a continuum arm, not a typo of units)
@@ -167,7 +167,7 @@ class Arm:
     segments: tuple[Segment, ...]
     material: Material
     base: str = "fixed"
-    base_range: float = BASE_RANGE      # m, planar-base travel (±) on x and y
+    base_range: float = _BASE_RANGE     # m, planar-base travel (±) on x and y
     actuation: Actuation = Actuation()
     source: str | None = dataclasses.field(default=None, compare=False)
 
@@ -279,7 +279,7 @@ def arm_from_dict(data: dict, source: str | None = None) -> Arm:
     name = top.string("name")
     n = top.number("segments", integer=True, positive=True)
     base = top.string("base", "fixed", choices=BASES)
-    base_range = top.number("base_range", BASE_RANGE, positive=True)
+    base_range = top.number("base_range", _BASE_RANGE, positive=True)
     seg_t = top.table("segment", required=True)
     common = {k: seg_t.number(k) for k in SEGMENT_KEYS}
     seg_t.done()

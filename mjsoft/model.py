@@ -39,7 +39,6 @@ import numpy as np
 
 from mjsoft import names, plants
 from mjsoft._mujoco import mujoco
-from mjsoft.arm import BASE_RANGE
 from mjsoft.names import CAMERAS  # noqa: F401 - the cameras every model has (``_cameras``)
 from mjsoft.rod import joint_offset
 
@@ -226,7 +225,7 @@ def _base_actuators(spec, arm) -> None:
     if arm.planar:
         for name in names.BASE_JOINTS:
             a = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                                  ctrlrange=(-BASE_RANGE, BASE_RANGE))
+                                  ctrlrange=(-arm.base_range, arm.base_range))
             a.set_to_position(kp=BASE_KP, dampratio=1.0)
 
 
