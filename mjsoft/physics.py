@@ -22,7 +22,6 @@ import numpy as np
 from mjsoft import model as model_lib
 from mjsoft import names, plants
 from mjsoft._mujoco import dm_mujoco, mujoco, wrapper
-from mjsoft.arm import BASE_RANGE
 from mjsoft.motion import ObstacleMotions
 from mjsoft.pressure_map import get_map
 from mjsoft.rod import hermite, hermite_plan, lengths_from_tendons
@@ -114,10 +113,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._good_qpos = np.zeros(m.nq)
         self._good_qvel = np.zeros(m.nv)
         self._good_act = np.zeros(m.na)
-        lo, hi = arm.q_min, arm.q_max
-        if arm.planar:
-            lo, hi = np.concatenate([[-BASE_RANGE, -BASE_RANGE], lo]), np.concatenate([[BASE_RANGE, BASE_RANGE], hi])
-        self._low, self._high = lo, hi
+        self._low, self._high = arm.action_bounds
 
     def _start(self) -> None:
         """A fresh start at the rest command, chamber lags settled."""
@@ -176,7 +172,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         return self._status
 
     def control_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        """(low, high) of the action, each (n_action,): base ±BASE_RANGE (m), then q_min, q_max (m)."""
+        """(low, high) of the action, each (n_action,): base ±arm.base_range (m), then q_min, q_max (m)."""
         return self._low.copy(), self._high.copy()
 
     def command(self) -> np.ndarray:

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from mjsoft import kinematics, resources
-from mjsoft.arm import BASE_RANGE, load_arm
+from mjsoft.arm import load_arm
 from mjsoft.config import Table
 from mjsoft.motion import motion_from_table
 
@@ -106,12 +106,12 @@ def solve_ik(arm, goal, q0, base0=None, *, tol: float = 1e-4, iters: int = 300, 
     """
     planar = base0 is not None
     x = np.concatenate([base0, q0]) if planar else np.array(q0, float)
-    lo = np.concatenate([[-BASE_RANGE] * 2, arm.q_min]) if planar else arm.q_min
-    hi = np.concatenate([[BASE_RANGE] * 2, arm.q_max]) if planar else arm.q_max
+    lo, hi = arm.action_bounds if planar else (arm.q_min, arm.q_max)
     off = 2 if planar else 0
     for _ in range(iters):
-        p, J = kinematics.points_and_jacobians(arm, x[off:], [(arm.n_segments, 1.0)], x[:2] if planar else None)
-        err, J = np.asarray(goal) - p[0], J[0]
+        tip, J = kinematics.points_and_jacobians(arm, x[off:], [(arm.n_segments, 1.0)], x[:2] if planar else None)
+        tip, J = tip[0], J[0]
+        err = np.asarray(goal) - tip
         if np.linalg.norm(err) < tol:
             return x[off:].copy(), (x[:2].copy() if planar else None)
         free = np.ones(len(x), dtype=bool)
