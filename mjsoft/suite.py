@@ -117,7 +117,7 @@ class Navigate(base.Task):
         query, closest, valid, _ = self.sense(physics)
         if self._delay.settings.active:
             closest, seen = self._delay(closest, valid > 0.5, self._noise_rng)
-            valid = seen.astype(float)
+            closest, valid = closest.copy(), seen.astype(float)     # the queue keeps its own
         obs = collections.OrderedDict()
         obs["tip_position"] = query[0].copy()
         obs["tip_velocity"] = physics.tip_velocity()

@@ -230,6 +230,7 @@ def view_record(path, *, duration: float | None = None, max_steps: int | None = 
                 break
             with window.handle.lock():
                 data.qpos[:] = log["qpos"][i]
+                data.mocap_pos[:] = log["mocap_pos"][i] if "mocap_pos" in log else data.mocap_pos   # moving obstacles
                 data.time = float(log["time"][i])
                 mujoco.mj_forward(model, data)
             window.show((log["goal"], log["sensed_points"][i], log["sensed_valid"][i],
