@@ -25,6 +25,9 @@ import sys
 BACKENDS = ("glfw", "egl", "osmesa")
 # Creates a context of the named backend and frees it; prints the backend dm_control took.
 _PROBE = "from dm_control import _render; _render.Renderer(8, 8).free(); print(_render.BACKEND)"
+# dm_control's glfw renderer only warns where no window can be made: the probe makes a hidden one itself.
+_PROBE_GLFW = ("import sys, glfw\nok = glfw.init()\nglfw.window_hint(glfw.VISIBLE, glfw.FALSE)\n"
+               "w = ok and glfw.create_window(8, 8, 'probe', None, None)\nprint('glfw' if w else 'none')")
 
 
 def probe(backend: str, env: dict | None = None) -> bool:
@@ -33,11 +36,13 @@ def probe(backend: str, env: dict | None = None) -> bool:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     env = dict(os.environ if env is None else env, MUJOCO_GL=backend)
     if backend == "glfw":
+        if not (env.get("DISPLAY") or env.get("WAYLAND_DISPLAY")):
+            return False
         env.pop("PYOPENGL_PLATFORM", None)   # PyOpenGL's own (GLX / Wayland) binding for a window
     else:
         env["PYOPENGL_PLATFORM"] = backend
     try:
-        proc = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=60)
+        proc = subprocess.run([sys.executable, "-c", _PROBE_GLFW if backend == "glfw" else _PROBE], env=env, capture_output=True, text=True, timeout=60)
     except (OSError, subprocess.TimeoutExpired):
         return False
     return proc.returncode == 0 and proc.stdout.split()[-1:] == [backend]

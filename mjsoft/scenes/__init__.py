@@ -222,7 +222,7 @@ def _task_dict(family, seed, base, goal, obstacles) -> dict:
     if family == "noisy":
         data["sensing"] = {"noise": 0.002, "latency": 0.05}
     if family in _THIN_WALLS:
-        data["controller"] = {"active_points_per_segment": 5}
+        data.setdefault("sensing", {})["active_points_per_segment"] = 5
     return _rounded(data)
 
 
