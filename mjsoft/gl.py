@@ -42,7 +42,8 @@ def probe(backend: str, env: dict | None = None) -> bool:
     else:
         env["PYOPENGL_PLATFORM"] = backend
     try:
-        proc = subprocess.run([sys.executable, "-c", _PROBE_GLFW if backend == "glfw" else _PROBE], env=env, capture_output=True, text=True, timeout=60)
+        code = _PROBE_GLFW if backend == "glfw" else _PROBE
+        proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
     except (OSError, subprocess.TimeoutExpired):
         return False
     return proc.returncode == 0 and proc.stdout.split()[-1:] == [backend]
