@@ -4,7 +4,8 @@ A :class:`Motion` gives an obstacle's displacement from its file position at tim
 ``position`` is its pose at t = 0, after ``[randomize]``). A :class:`SensingNoise` describes what the
 sensor gets wrong — Gaussian noise on each sensed point, a latency, and dropouts — and
 :class:`SensingDelay` applies it step by step to the closest points a sensor reports, with the
-episode's random generator. numpy only.
+episode's random generator. :class:`ObstacleMotions` moves the moving obstacles' mocap bodies in a
+compiled model (the plants call it every physics step). numpy only.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import math
 
 import numpy as np
 
+from mjsoft import names
 from mjsoft.config import Table, is_finite
 
 KINDS = ("linear", "sine", "waypoints")
@@ -231,8 +233,6 @@ class ObstacleMotions:
     """
 
     def __init__(self, obstacles, model):
-        from mjsoft import names
-
         self.paths = {k: (np.asarray(o.position, float), o.motion) for k, o in enumerate(obstacles)
                       if o.motion is not None}
         self.mocap = {k: int(model.body(names.obstacle(k)).mocapid[0]) for k in self.paths}
