@@ -203,7 +203,24 @@ def test_a_record_of_a_moving_scene_logs_and_replays_the_motion(tmp_path):
     still = frames.render(last)
     np.testing.assert_array_equal(frames.render(0), render.FrameSource(rec, size=(320, 240)).render(0))
     diff = np.abs(moved.astype(int) - still.astype(int)).max(axis=2) > 30
-    assert diff.sum() > 100                                      # the obstacle is drawn where it moved to
+    assert diff.sum() > 100
+    # The changed pixels are the sphere's, at its first and its last logged position (and its shadow).
+    near = np.zeros_like(diff)
+    rows, cols = np.indices(diff.shape)
+    for p in log["mocap_pos"][[0, -1], 0]:
+        u, v, r = project(frames, p, 0.02)
+        near |= (cols - u) ** 2 + (rows - v) ** 2 < (r + 3) ** 2
+    assert (diff & near).sum() > 0.9 * diff.sum()
+
+
+def project(frames, p, radius):
+    """Pixel (column, row) of the world point p in the frame's camera, and a radius seen there (px)."""
+    m, d, cam = frames.model, frames.data, frames.camera
+    R = d.cam_xmat[cam].reshape(3, 3)
+    x, y, z = R.T @ (np.asarray(p, float) - d.cam_xpos[cam])        # camera frame: looking along -z
+    h, w = frames.renderer.height, frames.renderer.width
+    f = 0.5 * h / np.tan(np.radians(m.cam_fovy[cam]) / 2)
+    return w / 2 + f * x / -z, h / 2 - f * y / -z, f * radius / -z
 
 
 # --- closed loop on the benchmark's families --------------------------------------------------------
