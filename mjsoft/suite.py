@@ -11,7 +11,8 @@ Observation (all float64, world frame, SI):
     tip_position (3,), tip_velocity (3,), chamber_lengths (3N,), base_position (2,), goal (3,),
     body_points (M, 3) the active points, sensed_points (1+M, 3) the closest obstacle point to the
     tip (row 0) and to each active point, sensed_valid (1+M,) 1 where that point is within range
-    (M and the range from the task's ``sensing``, the settings every policy is built with).
+    (M and the range from the task's ``sensing``, the settings every policy is built with; the
+    task's ``sensing_noise`` adds noise, latency and dropouts to the sensed points, seeded per episode).
 Action: commanded chamber length changes (3N,), m, with the two base coordinates first for a
 planar base; bounds from the arm (``Arm.q_min``/``q_max``).
 """
