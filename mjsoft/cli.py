@@ -19,7 +19,7 @@ _PROVIDERS = (
     "mjsoft.validate",
     "mjsoft.episode",
     "mjsoft.render",
-    "mjsoft.backends.drive",
+    "mjsoft.drive_cli",
 )
 
 

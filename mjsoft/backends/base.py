@@ -3,7 +3,7 @@
     with SimBackend(arm) as plant:          # or PneumaticBackend(arm, "/dev/ttyACM0")
         report = plant.command(q)           # chamber lengths (3N,), m -> Report
         telemetry = plant.read()
-    # leaving the block always vents and closes: normal exit, exception, SIGINT, SIGTERM
+    # leaving the block always vents and closes: normal exit, exception, SIGINT, SIGTERM, SIGHUP
 
 Every command frame is logged (commanded, clipped, mapped, guarded and measured values);
 :meth:`Backend.log` returns that list and :func:`log_arrays` stacks it for a run record.
@@ -94,10 +94,48 @@ def log_arrays(log: list[dict], n: int | None = None) -> dict[str, np.ndarray]:
     return out
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class SignalFlag:
+    """Inside the block SIGINT, SIGTERM and SIGHUP only record themselves (``signum``: the first one).
+
+    A handler that sets a flag cannot cut anything short, whichever thread the signal lands on: the
+    code in the block checks the flag where stopping is safe. Only the main thread owns signal
+    handlers; elsewhere the block runs unprotected. ``reraise=True`` delivers the recorded signal
+    again after the old handlers are back (a vent held a Ctrl-C until it was done).
+    """
+
+    def __init__(self, reraise: bool = False):
+        self.signum: int | None = None
+        self.reraise = reraise
+        self.raising = False          # True: SIGINT raises KeyboardInterrupt as usual (a prompt)
+        self._old: dict = {}
+
+    def _record(self, signum, frame) -> None:
+        if self.raising and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        if self.signum is None:
+            self.signum = signum
+
+    def __enter__(self) -> SignalFlag:
+        if threading.current_thread() is threading.main_thread():
+            self._old = {s: signal.signal(s, self._record) for s in STOP_SIGNALS}
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        for s, handler in self._old.items():
+            signal.signal(s, handler)
+        if self._old and self.reraise and self.signum is not None:
+            signal.raise_signal(self.signum)
+        return False
+
+
 @contextlib.contextmanager
 def signals_raise():
-    """Inside the block SIGTERM raises SystemExit(143) (SIGINT already raises KeyboardInterrupt),
-    so ``with backend:`` unwinds and vents. Only the main thread can own signal handlers."""
+    """Inside the block SIGTERM and SIGHUP raise SystemExit(128 + signum) (SIGINT already raises
+    KeyboardInterrupt), so ``with backend:`` unwinds and vents. A handler someone else installed
+    (``mjsoft drive``'s :class:`SignalFlag`) is left alone."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -105,25 +143,13 @@ def signals_raise():
     def _terminate(signum, frame):
         raise SystemExit(128 + signum)
 
-    old = signal.signal(signal.SIGTERM, _terminate)
+    old = {s: signal.signal(s, _terminate) for s in (signal.SIGTERM, signal.SIGHUP)
+           if signal.getsignal(s) == signal.SIG_DFL}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
-
-
-@contextlib.contextmanager
-def signals_deferred():
-    """Hold SIGINT/SIGTERM while venting so a second Ctrl-C cannot cut the vent short."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    sigs = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s, handler in old.items():
+            signal.signal(s, handler)
 
 
 class Backend(abc.ABC):
@@ -183,7 +209,7 @@ class Backend(abc.ABC):
 
     def _leave(self) -> None:
         try:
-            with signals_deferred():
+            with SignalFlag(reraise=True):      # a second Ctrl-C waits until the vent is done
                 try:
                     self.vent()
                 finally:

@@ -1,8 +1,6 @@
-"""A fake pressure-regulator board: the firmware side of protocol v1 in Python.
+"""A fake pressure-regulator board: :class:`~mjsoft.backends.regulator.RegulatorCore` on a wire.
 
-:class:`RegulatorCore` is the firmware's logic (state machine, watchdog, first-order pressure lag)
-with the clock passed in; firmware/mjsoft_regulator/ implements the same machine in C.
-:class:`FakeRegulatorBoard` serves it on a pty (``os.openpty()``; pyserial opens ``board.port``) or
+:class:`FakeRegulatorBoard` serves the core on a pty (``os.openpty()``; pyserial opens ``board.port``) or
 on loopback TCP (``socket://127.0.0.1:PORT``) from a thread, with fault injection
 (:class:`Faults`) and an injectable clock (:class:`FakeClock`) so watchdog tests need no sleeps.
 """
@@ -20,9 +18,8 @@ import tty
 import numpy as np
 
 from mjsoft.backends import protocol as P
+from mjsoft.backends.regulator import FIRMWARE, RegulatorCore  # noqa: F401  (FIRMWARE: re-exported)
 from mjsoft.errors import MjsoftError
-
-FIRMWARE = "mjsoft-fake-1.0"
 
 
 class FakeClock:
@@ -46,6 +43,8 @@ class Faults:
     """What the board does wrong. Counts are of frames the board has received (N) or sent (K).
 
     drop_ack: drop every K-th reply (1: all of them).  corrupt_crc: every K-th reply has a bad CRC.
+    malformed: every K-th reply has a valid CRC but a malformed field (in turn: a ``nan`` pressure,
+    ``1.5e3``, a double space, a short NAK, an ID without its ceiling).  lag: every reply leaves N ms late.
     silence: after N received frames the board hangs: reads nothing, answers nothing, holds pressure.
     reboot: after the N-th SET the board resets (vented, announces BOOT, session lost).
     overpressure: after the N-th SET channel 0 reads 50 % above the ceiling (regulator stuck).
@@ -54,12 +53,14 @@ class Faults:
 
     drop_ack: int = 0
     corrupt_crc: int = 0
+    malformed: int = 0
+    lag: int = 0
     silence: int = 0
     reboot: int = 0
     overpressure: int = 0
     accept_over_limit: bool = False
 
-    NAMES = ("drop-ack", "corrupt-crc", "silence", "reboot", "overpressure", "accept-over-limit")
+    NAMES = ("drop-ack", "corrupt-crc", "malformed", "lag", "silence", "reboot", "overpressure", "accept-over-limit")
 
     @classmethod
     def parse(cls, specs) -> Faults:
@@ -83,127 +84,6 @@ class Faults:
         return f
 
 
-class RegulatorCore:
-    """The firmware's state machine. Feed it lines with :meth:`handle`, time with :meth:`tick`.
-
-    States: VENTED (boot state, setpoints 0, valves open to atmosphere), ARMED (setpoints applied),
-    FAULT (vented, latched until CLEAR). See docs/protocol.md for every rule.
-
-    Args:
-        n_channels: regulators on the board.  p_max: hard ceiling, Pa (integer on the wire).
-        watchdog: s without a valid frame before an ARMED board vents and latches WATCHDOG.
-        tau: first-order time constant of each regulator, s.  protocol: version announced.
-    """
-
-    def __init__(self, *, n_channels: int = 6, p_max: float = 3.0e5, firmware: str = FIRMWARE,
-                 protocol: int = P.PROTOCOL_VERSION, watchdog: float = P.WATCHDOG_S, tau: float = 0.05):
-        self.ident = P.Identity(firmware, int(protocol), int(n_channels), float(int(p_max)))
-        self.watchdog = float(watchdog)
-        self.tau = float(tau)
-        self.pressure = np.zeros(self.ident.n_channels)   # what the regulators hold, Pa
-        self.reboot(None)
-
-    # --- state -------------------------------------------------------------------------------
-    def reboot(self, now) -> bytes:
-        """Power-on reset: vented, no session, fault cleared. Returns the BOOT line."""
-        self.state, self.fault = "VENTED", "NONE"
-        self.setpoint = np.zeros(self.ident.n_channels)
-        self.session = False
-        self.last_seq = 0
-        self.last_valid = now
-        self.last_tick = now
-        self.vent_reason = "boot"
-        return P.encode_identity(P.BOOT, 0, self.ident)
-
-    def _vent(self, reason: str, fault: str | None = None) -> None:
-        self.setpoint[:] = 0.0
-        self.vent_reason = reason
-        if fault is not None:
-            self.state, self.fault = "FAULT", fault
-        elif self.state != "FAULT":
-            self.state = "VENTED"
-
-    def tick(self, now: float) -> None:
-        """Advance the pressure lag to ``now`` and run the watchdog."""
-        if self.last_tick is None:
-            self.last_tick = now
-        dt = max(0.0, now - self.last_tick)
-        self.last_tick = now
-        if self.last_valid is None:
-            self.last_valid = now
-        if self.state == "ARMED" and now - self.last_valid > self.watchdog:
-            self._vent("watchdog", "WATCHDOG")
-        # First-order regulator: dp/dt = (p_set - p)/tau, integrated exactly over dt.
-        a = 1.0 - np.exp(-dt / self.tau) if self.tau > 0 else 1.0
-        self.pressure += a * (self.setpoint - self.pressure)
-
-    def measured(self) -> list[int]:
-        return P.to_wire(np.maximum(self.pressure, 0.0))
-
-    def _ack(self, seq: int) -> bytes:
-        return P.encode(P.ACK, seq, self.state, self.fault, *self.measured())
-
-    def _nak(self, seq: int, reason: str) -> bytes:
-        return P.encode(P.NAK, seq, reason, self.state, self.fault)
-
-    def handle(self, line: bytes, now: float, *, accept_over_limit: bool = False) -> bytes | None:
-        """One received line -> the reply line (or None for an empty line)."""
-        self.tick(now)
-        if not line.strip():
-            return None
-        if P.frame_type(line) == P.VENT:
-            # VENT is honoured even with a bad checksum or sequence: venting is always safe.
-            self._vent("host")
-            try:
-                seq = P.parse(line).seq
-                self.last_valid = now
-            except P.FrameError:
-                seq = 0
-            return self._ack(seq)
-        try:
-            f = P.parse(line)
-        except P.FrameError as err:
-            return self._nak(0, err.reason)
-        if f.kind == P.HELLO:
-            # A new session: whatever was going on, vent and disarm (a latched fault stays).
-            self._vent("hello")
-            self.session, self.last_seq, self.last_valid = True, f.seq, now
-            return P.encode_identity(P.ID, f.seq, self.ident)
-        if f.kind not in P.HOST_TYPES:
-            return self._nak(f.seq, "UNKNOWN")
-        if not self.session:
-            return self._nak(f.seq, "NO_SESSION")
-        if not P.seq_newer(f.seq, self.last_seq):
-            return self._nak(f.seq, "SEQ")
-        self.last_seq, self.last_valid = f.seq, now
-        if f.kind == P.HB:
-            return self._ack(f.seq)
-        if f.kind == P.CLEAR:
-            if self.state == "FAULT":
-                self.state, self.fault = "VENTED", "NONE"
-            return self._ack(f.seq)
-        if f.kind == P.ARM:
-            if self.state == "FAULT":
-                return self._nak(f.seq, "FAULT")
-            self.state = "ARMED"
-            return self._ack(f.seq)
-        # SET
-        if len(f.args) != self.ident.n_channels or not all(a.isdigit() for a in f.args):
-            return self._nak(f.seq, "FORMAT")
-        values = P.from_wire(f.args)
-        if np.any(values > self.ident.p_max) and not accept_over_limit:
-            self._vent("limit", "LIMIT")
-            return self._nak(f.seq, "LIMIT")
-        if self.state == "FAULT":
-            return self._nak(f.seq, "FAULT")
-        if self.state != "ARMED":
-            if np.any(values > 0):
-                return self._nak(f.seq, "NOT_ARMED")
-            return self._ack(f.seq)
-        self.setpoint = values
-        return self._ack(f.seq)
-
-
 class FakeRegulatorBoard:
     """A :class:`RegulatorCore` served from a thread on a pty or a TCP socket, with faults.
 
@@ -218,11 +98,13 @@ class FakeRegulatorBoard:
     """
 
     def __init__(self, *, faults: Faults | None = None, clock=time.monotonic, poll: float = 0.002,
-                 **core_kwargs):
+                 vent_on_disconnect: bool = False, **core_kwargs):
         self.core = RegulatorCore(**core_kwargs)
         self.faults = faults or Faults()
         self.clock = clock
         self.poll = poll
+        self.vent_on_disconnect = vent_on_disconnect
+        self._pending: list[tuple[float, bytes]] = []    # lagged replies: (due, line)
         self.lock = threading.Lock()
         self.history: list[tuple[float, str, bytes]] = []
         self.port: str | None = None
@@ -255,7 +137,9 @@ class FakeRegulatorBoard:
     @classmethod
     def on_tcp(cls, host: str = "127.0.0.1", port: int = 0, **kwargs) -> FakeRegulatorBoard:
         """A board listening on TCP; ``board.port`` is ``socket://host:port``. Each new connection
-        reboots the board, as opening a USB serial port resets an Arduino."""
+        reboots the board, as opening a USB serial port resets an Arduino. A disconnect changes
+        nothing, as a pulled USB cable does not (the watchdog vents an ARMED board), unless
+        ``vent_on_disconnect=True``."""
         board = cls(**kwargs)
         srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -364,7 +248,12 @@ class FakeRegulatorBoard:
         if f.corrupt_crc and self._tx % f.corrupt_crc == 0:
             body, _, crc = line.rstrip(b"\n").rpartition(b"*")
             line = body + b"*%04X\n" % (int(crc, 16) ^ 0x5A5A)
-        self._write(line)
+        if f.malformed and self._tx % f.malformed == 0:
+            line = _malform(line, self._tx // f.malformed)
+        if f.lag:
+            self._pending.append((time.monotonic() + f.lag / 1e3, line))
+        else:
+            self._write(line)
 
     def _handle(self, line: bytes) -> None:
         now = self.clock()
@@ -426,42 +315,29 @@ class FakeRegulatorBoard:
                 self._conn.close()
                 self._conn = None
                 buf = b""
-                with self.lock:
-                    self.core._vent("disconnect")
+                if self.vent_on_disconnect:
+                    with self.lock:
+                        self.core._vent("disconnect")
                 continue
-            buf += chunk
-            while b"\n" in buf:
-                line, buf = buf.split(b"\n", 1)
-                self._handle(line + b"\n")
-            if len(buf) > P.MAX_LINE:
-                buf = b""
+            while chunk:      # a line is cut at MAX_LINE + 1 bytes: the core refuses it whole at its LF
+                head, lf, chunk = chunk.partition(b"\n")
+                buf = (buf + head)[: P.MAX_LINE + 1]
+                if lf:
+                    line, buf = buf + lf, b""
+                    self._handle(line)
+            while self._pending and self._pending[0][0] <= time.monotonic():
+                self._write(self._pending.pop(0)[1])
             with self.lock:
                 if not self._hung:
                     self.core.tick(self.clock())
             self.cycles += 1
 
 
-def serve(*, tcp: str | None = None, faults=(), n_channels: int = 6,
-          p_max: float = 3.0e5, protocol: int = P.PROTOCOL_VERSION, tau: float = 0.05,
-          watchdog: float = P.WATCHDOG_S, out=print) -> int:
-    """The ``mjsoft fake-device`` command: serve a board on a pty (or TCP ``host:port``) until Ctrl-C."""
-    kw = dict(faults=Faults.parse(faults), n_channels=n_channels, p_max=p_max, protocol=protocol,
-              tau=tau, watchdog=watchdog)
-    if tcp:
-        host, _, port = tcp.rpartition(":")
-        try:
-            if not port.isdigit() or not 0 <= int(port) < 65536:
-                raise ValueError(f"port must be an integer in 0 .. 65535 (0: any free port), got {port!r}")
-            board = FakeRegulatorBoard.on_tcp(host or "127.0.0.1", int(port), **kw)
-        except (ValueError, OSError, OverflowError) as err:
-            raise MjsoftError(f"cannot listen on {tcp}: {err}", key="--tcp") from None
-    else:
-        board = FakeRegulatorBoard.on_pty(**kw)
-    out(board.port, flush=True)
-    try:
-        board.serve_forever()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        board.stop()
-    return 0
+def _malform(line: bytes, k: int) -> bytes:
+    """A reply with a valid CRC and one field that breaks typed parsing (the k-th kind in turn)."""
+    body = line.rstrip(b"\n").rpartition(b"*")[0]
+    kind, seq, *args = body.split(b" ")
+    variants = [[kind, seq, *args[:2], b"nan", *args[3:]], [kind, seq, *args[:2], b"1.5e3", *args[3:]],
+                [kind, seq, b"", *args], [b"NAK", seq, b"FORMAT"], [b"ID", seq, b"mjsoft-fake-1.0", b"1", b"6"]]
+    bad = b" ".join(variants[k % len(variants)])
+    return bad + b"*%04X\n" % P.crc16(bad)

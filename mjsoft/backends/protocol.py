@@ -4,21 +4,25 @@ One frame is one ASCII line ``BODY*CCCC\\n``: ``BODY`` is ``TYPE SEQ ARG...`` se
 spaces, ``CCCC`` the CRC-16/CCITT-FALSE of the ``BODY`` bytes in four upper-case hex digits. Pressures
 travel as integer pascals (device units live here only; the rest of mjsoft is SI floats).
 The full specification, written for firmware authors, is docs/protocol.md; the reference firmware
-is firmware/mjsoft_regulator/.
+is firmware/mjsoft_regulator/. Replies are parsed into types strictly: a field that is not exactly
+what the specification says (``nan``, ``1.5e3``, a double space, a missing value) is a FrameError.
 """
 
 from __future__ import annotations
 
+import binascii
 import dataclasses
+import re
 
 import numpy as np
 
 PROTOCOL_VERSION = 1
 BAUDRATE = 115200
-MAX_LINE = 160            # bytes, terminator included; longer lines are rejected as FORMAT
+MAX_LINE = 160            # bytes of a line, CR and LF included; a longer line is refused (FORMAT)
 SEQ_MOD = 65536
-WATCHDOG_S = 0.25         # the board vents and latches WATCHDOG after this long without a valid frame
+WATCHDOG_S = 0.25         # the board vents and latches WATCHDOG after this long without an accepted frame
 HEARTBEAT_S = 0.1         # the host sends some frame at least this often while armed
+WATCHDOG_MARGIN_S = 0.04  # host scheduling slack: ack timeout + period + this must stay under the watchdog
 
 # Host -> device frame types.
 HELLO, ARM, SET, HB, VENT, CLEAR = "HELLO", "ARM", "SET", "HB", "VENT", "CLEAR"
@@ -26,10 +30,15 @@ HOST_TYPES = (HELLO, ARM, SET, HB, VENT, CLEAR)
 # Device -> host frame types.
 BOOT, ID, ACK, NAK = "BOOT", "ID", "ACK", "NAK"
 DEVICE_TYPES = (BOOT, ID, ACK, NAK)
-# Device states and fault codes (ACK/NAK carry both).
+# Device states and fault codes (ACK/NAK carry both). A host accepts any upper-case fault word
+# (new codes are a compatible addition), but only these states.
 STATES = ("VENTED", "ARMED", "FAULT")
 FAULTS = ("NONE", "WATCHDOG", "LIMIT", "SENSOR")
 NAK_REASONS = ("CRC", "FORMAT", "SEQ", "NO_SESSION", "NOT_ARMED", "LIMIT", "FAULT", "UNKNOWN")
+
+_UINT = re.compile(rb"[0-9]{1,10}")
+_WORD = re.compile(rb"[A-Z][A-Z_]*")
+_FIRMWARE = re.compile(rb"[!-~]{1,40}")    # printable ASCII, no space
 
 
 class FrameError(ValueError):
@@ -45,12 +54,7 @@ def crc16(data: bytes) -> int:
 
     ``crc16(b"123456789") == 0x29B1`` (the standard check value).
     """
-    crc = 0xFFFF
-    for byte in data:
-        crc ^= byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-    return crc
+    return binascii.crc_hqx(data, 0xFFFF)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,32 +72,42 @@ def encode(kind: str, seq: int, *args) -> bytes:
     return body + b"*%04X\n" % crc16(body)
 
 
+def line_length(line: bytes) -> int:
+    """Bytes the line takes on the wire, CR and LF included (an LF is counted if missing)."""
+    return len(line) + (0 if line.endswith(b"\n") else 1)
+
+
+def is_vent(line: bytes) -> bool:
+    """A line whose first token is VENT (checksum or not): the board vents on it, always."""
+    return line[:4] == b"VENT" and line[4:5] in (b"", b" ", b"*", b"\r", b"\n")
+
+
 def parse(line: bytes | str) -> Frame:
     """Parse one line (terminator optional). Raises :class:`FrameError` (reason CRC or FORMAT)."""
     if isinstance(line, str):
         line = line.encode("ascii", "replace")
-    line = line.rstrip(b"\r\n")
-    if len(line) + 1 > MAX_LINE:
+    if line_length(line) > MAX_LINE:
         raise FrameError("FORMAT", f"line longer than {MAX_LINE} bytes")
+    line = line[:-1] if line.endswith(b"\n") else line
+    line = line[:-1] if line.endswith(b"\r") else line
     body, star, crc = line.rpartition(b"*")
     if not star or len(crc) != 4:
         raise FrameError("FORMAT", f"no '*CCCC' checksum in {line[:40]!r}")
     if not all(c in b"0123456789ABCDEFabcdef" for c in crc):
         raise FrameError("FORMAT", f"checksum {crc!r} is not hex")
-    want = int(crc, 16)
-    if crc16(body) != want:
+    if crc16(body) != int(crc, 16):
         raise FrameError("CRC", f"checksum mismatch in {line[:40]!r}")
-    try:
-        tokens = body.decode("ascii").split(" ")
-    except UnicodeDecodeError:
-        raise FrameError("FORMAT", "non-ASCII bytes") from None
-    if len(tokens) < 2 or not tokens[1].isdigit() or int(tokens[1]) >= SEQ_MOD:
-        raise FrameError("FORMAT", f"no sequence number in {body[:40]!r}")
-    return Frame(tokens[0], int(tokens[1]), tuple(tokens[2:]))
+    tokens = body.split(b" ")
+    if not all(t and all(32 < c < 127 for c in t) for t in tokens):
+        raise FrameError("FORMAT", f"empty token or non-printable byte in {body[:40]!r}")
+    if len(tokens) < 2 or not _WORD.fullmatch(tokens[0]) or not _UINT.fullmatch(tokens[1]) \
+            or int(tokens[1]) >= SEQ_MOD:
+        raise FrameError("FORMAT", f"no frame type and sequence number in {body[:40]!r}")
+    return Frame(tokens[0].decode(), int(tokens[1]), tuple(t.decode() for t in tokens[2:]))
 
 
 def frame_type(line: bytes) -> str:
-    """The first token of a line, checksum or not (the board honours VENT without checking it)."""
+    """The first token of a line, checksum or not."""
     return line.split(b" ", 1)[0].split(b"*", 1)[0].strip().decode("ascii", "replace")
 
 
@@ -108,9 +122,16 @@ def to_wire(p) -> list[int]:
     return [int(v) for v in np.rint(np.asarray(p, dtype=float))]
 
 
+def uint(token: str, what: str = "value") -> int:
+    """A decimal integer of 1 to 10 digits and nothing else, or FrameError FORMAT."""
+    if not _UINT.fullmatch(token.encode("ascii", "replace")):
+        raise FrameError("FORMAT", f"{what} {token!r} is not an unsigned decimal integer")
+    return int(token)
+
+
 def from_wire(tokens) -> np.ndarray:
-    """Integer-Pa tokens -> float Pa array."""
-    return np.array([int(t) for t in tokens], dtype=float)
+    """Integer-Pa tokens -> float Pa array (FrameError for anything but plain digits)."""
+    return np.array([uint(t, "pressure") for t in tokens], dtype=float)
 
 
 # --- typed device replies ------------------------------------------------------------------------
@@ -146,30 +167,37 @@ def encode_identity(kind: str, seq: int, ident: Identity) -> bytes:
     return encode(kind, seq, ident.firmware, ident.protocol, ident.n_channels, int(ident.p_max))
 
 
+def _state_fault(state: str, fault: str, frame: Frame) -> tuple[str, str]:
+    if state not in STATES or not _WORD.fullmatch(fault.encode()):
+        raise FrameError("FORMAT", f"bad state/fault {state!r} {fault!r} in {frame.kind} {frame.seq}")
+    return state, fault
+
+
 def parse_identity(frame: Frame) -> Identity:
     """BOOT/ID arguments: ``FIRMWARE PROTO N_CHANNELS P_MAX_PA``."""
     if frame.kind not in (BOOT, ID) or len(frame.args) != 4:
         raise FrameError("FORMAT", f"not an identity frame: {frame}")
     fw, proto, nch, pmax = frame.args
-    try:
-        return Identity(fw, int(proto), int(nch), float(int(pmax)))
-    except ValueError:
-        raise FrameError("FORMAT", f"bad identity fields {frame.args}") from None
+    if not _FIRMWARE.fullmatch(fw.encode()):
+        raise FrameError("FORMAT", f"bad firmware name {fw!r}")
+    ident = Identity(fw, uint(proto, "protocol"), uint(nch, "channel count"), float(uint(pmax, "ceiling")))
+    if ident.n_channels < 1:
+        raise FrameError("FORMAT", "an identity with no channels")
+    return ident
 
 
-def parse_ack(frame: Frame) -> Ack:
-    """ACK arguments: ``STATE FAULT P1 ... Pn`` (integer Pa)."""
+def parse_ack(frame: Frame, n: int | None = None) -> Ack:
+    """ACK arguments: ``STATE FAULT P1 ... Pn`` (integer Pa); ``n``: the channel count to expect."""
     if frame.kind != ACK or len(frame.args) < 2:
         raise FrameError("FORMAT", f"not an ACK: {frame}")
-    state, fault, *ps = frame.args
-    try:
-        return Ack(frame.seq, state, fault, from_wire(ps))
-    except ValueError:
-        raise FrameError("FORMAT", f"bad pressures in ACK {frame.args}") from None
+    state, fault = _state_fault(*frame.args[:2], frame)
+    if n is not None and len(frame.args) - 2 != n:
+        raise FrameError("FORMAT", f"ACK {frame.seq} carries {len(frame.args) - 2} pressures, expected {n}")
+    return Ack(frame.seq, state, fault, from_wire(frame.args[2:]))
 
 
 def parse_nak(frame: Frame) -> Nak:
     """NAK arguments: ``REASON STATE FAULT``."""
-    if frame.kind != NAK or len(frame.args) != 3:
+    if frame.kind != NAK or len(frame.args) != 3 or not _WORD.fullmatch(frame.args[0].encode()):
         raise FrameError("FORMAT", f"not a NAK: {frame}")
-    return Nak(frame.seq, *frame.args)
+    return Nak(frame.seq, frame.args[0], *_state_fault(*frame.args[1:], frame))

@@ -11,9 +11,9 @@ import pytest
 
 from mjsoft import cli
 from mjsoft.backends import protocol as P
-from mjsoft.backends.drive import load_commands
 from mjsoft.backends.pipeline import resolve_map
 from mjsoft.backends.pneumatic import PneumaticBackend
+from mjsoft.backends.replay import load_commands
 from mjsoft.errors import MjsoftError
 
 

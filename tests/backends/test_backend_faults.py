@@ -184,7 +184,7 @@ def test_tcp_transport(arm, q_mid):
 
 
 def test_slow_replay_keeps_the_watchdog_fed_with_heartbeats(board_factory, rig_on, q_mid):
-    from mjsoft.backends.drive import run_commands
+    from mjsoft.backends.replay import run_commands
     clock = FakeClock()
     board = board_factory(clock=clock)
 
