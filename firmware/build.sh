@@ -1,6 +1,7 @@
 #!/bin/sh
 # Build checks for the reference firmware (no board needed):
-#   ./build.sh host   host build of the protocol core with simulated regulators -> build/sim_board
+#   ./build.sh host   host build of the protocol core with simulated regulators -> build/sim_board,
+#                     and build/line_check (the core on a given clock: the conformance table's C side)
 #   ./build.sh avr    the full sketch for an Arduino Uno with avr-gcc and Debian's arduino-core-avr
 #                     (apt-get install gcc-avr avr-libc arduino-core-avr) -> build/mjsoft_regulator.hex
 # Flashing is left to the Arduino IDE / arduino-cli / avrdude: open mjsoft_regulator/ as a sketch.
@@ -12,6 +13,8 @@ case "${1:-host}" in
 host)
     ${CC:-cc} -std=c99 -O2 -Wall -Wextra -Werror -o "$out/sim_board" \
         "$here/host_check/sim_board.c" "$here/mjsoft_regulator/mjsoft_protocol.c" -lm
+    ${CC:-cc} -std=c99 -O2 -Wall -Wextra -Werror -o "$out/line_check" \
+        "$here/host_check/line_check.c" "$here/mjsoft_regulator/mjsoft_protocol.c"
     echo "$out/sim_board"
     ;;
 avr)

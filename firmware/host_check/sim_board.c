@@ -37,8 +37,8 @@ static void measure(long *pa, int n) { for (int i = 0; i < n; i++) pa[i] = lroun
 
 int main(int argc, char **argv) {
     mj_core core = {0};
-    char line[MJ_LINE_MAX + 1], buf[256];
-    int len = 0, overflow = 0;
+    char line[MJ_LINE_MAX + 2], buf[256];    /* a line is kept to MJ_LINE_MAX + 1 bytes: longer is refused */
+    int len = 0;
     unsigned long last = now_ms();
     core.n = argc > 1 ? atoi(argv[1]) : 6;
     core.p_max = argc > 2 ? atol(argv[2]) : 300000L;
@@ -55,11 +55,10 @@ int main(int argc, char **argv) {
             if (k <= 0) return 0;
             for (ssize_t i = 0; i < k; i++) {
                 if (buf[i] == '\n') {
-                    if (overflow) { char bad[] = "X 0*0000"; mj_handle_line(&core, bad, 8, now_ms()); }
-                    else { line[len] = 0; mj_handle_line(&core, line, len, now_ms()); }
-                    len = 0; overflow = 0;
-                } else if (len < MJ_LINE_MAX) line[len++] = buf[i];
-                else overflow = 1;
+                    line[len] = 0;
+                    mj_handle_line(&core, line, len, now_ms());
+                    len = 0;
+                } else if (len < MJ_LINE_MAX + 1) line[len++] = buf[i];
             }
         }
         unsigned long t = now_ms();

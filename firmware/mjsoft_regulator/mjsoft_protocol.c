@@ -1,4 +1,4 @@
-/* mjsoft wire protocol v1, board side. See mjsoft_protocol.h and docs/protocol.md. */
+/* mjsoft wire protocol v1 (revision 2), board side. See mjsoft_protocol.h and docs/protocol.md. */
 #include "mjsoft_protocol.h"
 
 #include <string.h>
@@ -100,16 +100,22 @@ void mj_tick(mj_core *c, unsigned long now_ms) {
     if (c->state == MJ_ARMED && now_ms - c->last_valid_ms > MJ_WATCHDOG_MS) vent(c, "WATCHDOG");
 }
 
-static int parse_uint(const char *s, long limit, long *out) {
+/* Decimal digits only (at least one). The value saturates at `cap` (a longer number is simply large). */
+static int parse_digits(const char *s, long cap, long *out, int max_digits) {
     long v = 0;
+    int k = 0;
     if (!*s) return 0;
-    for (; *s; s++) {
-        if (*s < '0' || *s > '9') return 0;
-        v = v * 10 + (*s - '0');
-        if (v > limit) return 0;
+    for (; *s; s++, k++) {
+        if (*s < '0' || *s > '9' || (max_digits && k >= max_digits)) return 0;
+        if (v <= cap) v = v * 10 + (*s - '0');
+        if (v > cap) v = cap + 1;
     }
     *out = v;
     return 1;
+}
+
+static int parse_seq(const char *s, long *out) {
+    return parse_digits(s, 65536L, out, 10) && *out < 65536L;
 }
 
 static int hexval(char ch) {
@@ -124,9 +130,16 @@ static int seq_newer(uint16_t seq, uint16_t last) {
     return d != 0 && d < 32768U;
 }
 
-/* Checks the CRC and splits the body in place. Returns the token count, or -1 (CRC) / -2 (FORMAT). */
-static int split(char *line, int len, char **tok) {
-    int star = -1, i, n = 0, v;
+static int is_word(const char *s) {          /* [A-Z][A-Z_]* */
+    if (*s < 'A' || *s > 'Z') return 0;
+    for (; *s; s++) if (!((*s >= 'A' && *s <= 'Z') || *s == '_')) return 0;
+    return 1;
+}
+
+/* Checks a frame (docs/protocol.md, rule 3) and splits it in place: the token count (pointers to the
+ * first MAX_TOKENS), -1 for a bad CRC, -2 for a bad format; *seq gets the sequence number. */
+static int split(char *line, int len, char **tok, long *seq) {
+    int star = -1, i, n = 0, v, start = 1;
     uint16_t want = 0;
     for (i = len - 1; i >= 0; i--) if (line[i] == '*') { star = i; break; }
     if (star < 0 || len - star - 1 != 4) return -2;
@@ -136,71 +149,83 @@ static int split(char *line, int len, char **tok) {
     }
     if (mj_crc16(line, star) != want) return -1;
     line[star] = 0;
-    tok[n++] = line;
-    for (i = 0; i < star && n < MAX_TOKENS; i++)
-        if (line[i] == ' ') { line[i] = 0; tok[n++] = line + i + 1; }
-    for (; i < star; i++) if (line[i] == ' ') return -2;      /* too many tokens */
+    for (i = 0; i <= star; i++) {
+        char ch = line[i];
+        if (i == star || ch == ' ') {
+            if (start) return -2;                   /* an empty token: double space, leading space */
+            line[i] = 0;
+            start = 1;
+        } else if (ch <= ' ' || ch > '~') {
+            return -2;
+        } else if (start) {
+            if (n < MAX_TOKENS) tok[n] = line + i;
+            n++;
+            start = 0;
+        }
+    }
+    if (n < 2 || !is_word(tok[0]) || !parse_seq(tok[1], seq)) return -2;
     return n;
 }
 
+static int is_vent(const char *line, int len) {
+    return len >= 4 && strncmp(line, "VENT", 4) == 0
+           && (len == 4 || line[4] == ' ' || line[4] == '*' || line[4] == '\r');
+}
+
+/* The order of the checks is docs/protocol.md's "Processing a line"; fake_device.py's RegulatorCore
+ * follows the same order, and tests/backends/conformance.json holds both to it. */
 void mj_handle_line(mj_core *c, char *line, int len, unsigned long now_ms) {
     char *tok[MAX_TOKENS];
-    long seq = 0, v[MJ_MAX_CHANNELS];
-    int n, i, any = 0, over = 0;
-    while (len > 0 && (line[len - 1] == '\n' || line[len - 1] == '\r')) line[--len] = 0;
-    if (len == 0) return;
-    if (len + 1 > MJ_LINE_MAX) { nak(c, 0, "FORMAT"); return; }
-    /* VENT is honoured even with a bad checksum or sequence: venting is always safe. */
-    if (strncmp(line, "VENT", 4) == 0 && (line[4] == ' ' || line[4] == '*' || line[4] == 0)) {
+    long seq = 0, v[MJ_MAX_CHANNELS], proto = 0;
+    int n, i, want, any = 0, over = 0, over_long;
+    if (len > 0 && line[len - 1] == '\n') len--;
+    over_long = len + 1 > MJ_LINE_MAX;                                  /* CR counts, LF counts */
+    if (len == 0 || (len == 1 && line[0] == '\r')) return;              /* 1: empty line, no reply */
+    if (len > 0 && line[len - 1] == '\r') len--;
+    line[len] = 0;
+    if (is_vent(line, len)) {                                           /* 2: VENT always vents */
         vent(c, 0);
-        n = split(line, len, tok);
-        if (n >= 2 && parse_uint(tok[1], 65535L, &seq)) c->last_valid_ms = now_ms;
-        else seq = 0;
+        if (over_long || split(line, len, tok, &seq) < 2) seq = 0;
         ack(c, (uint16_t)seq);
         return;
     }
-    n = split(line, len, tok);
+    if (over_long) { nak(c, 0, "FORMAT"); return; }                     /* 3: length, CRC, format */
+    n = split(line, len, tok, &seq);
     if (n == -1) { nak(c, 0, "CRC"); return; }
-    if (n < 2 || !parse_uint(tok[1], 65535L, &seq)) { nak(c, 0, "FORMAT"); return; }
-    if (strcmp(tok[0], "HELLO") == 0) {
+    if (n < 0) { nak(c, 0, "FORMAT"); return; }
+    if (strcmp(tok[0], "HELLO") == 0) {                                 /* 4: HELLO */
+        if (n != 3 || !parse_digits(tok[2], 65535L, &proto, 0)) { nak(c, (uint16_t)seq, "FORMAT"); return; }
         vent(c, 0);
-        c->session = 1;
+        c->session = proto == MJ_PROTOCOL_VERSION;
         c->last_seq = (uint16_t)seq;
         c->last_valid_ms = now_ms;
         identity(c, "ID", (uint16_t)seq);
         return;
     }
     if (strcmp(tok[0], "ARM") && strcmp(tok[0], "SET") && strcmp(tok[0], "HB") && strcmp(tok[0], "CLEAR")) {
-        nak(c, (uint16_t)seq, "UNKNOWN"); return;
+        nak(c, (uint16_t)seq, "UNKNOWN"); return;                       /* 5 */
     }
-    if (!c->session) { nak(c, (uint16_t)seq, "NO_SESSION"); return; }
-    if (!seq_newer((uint16_t)seq, c->last_seq)) { nak(c, (uint16_t)seq, "SEQ"); return; }
-    c->last_seq = (uint16_t)seq;
-    c->last_valid_ms = now_ms;
-    if (strcmp(tok[0], "HB") == 0) { ack(c, (uint16_t)seq); return; }
-    if (strcmp(tok[0], "CLEAR") == 0) {
-        if (c->state == MJ_FAULT) { c->state = MJ_VENTED; c->fault = "NONE"; }
-        ack(c, (uint16_t)seq); return;
-    }
-    if (strcmp(tok[0], "ARM") == 0) {
-        if (c->state == MJ_FAULT) { nak(c, (uint16_t)seq, "FAULT"); return; }
-        c->state = MJ_ARMED;
-        ack(c, (uint16_t)seq); return;
-    }
-    /* SET p1 .. pn */
-    if (n - 2 != c->n) { nak(c, (uint16_t)seq, "FORMAT"); return; }
-    for (i = 0; i < c->n; i++) {
-        if (!parse_uint(tok[2 + i], 2000000000L, &v[i])) { nak(c, (uint16_t)seq, "FORMAT"); return; }
+    if (!c->session) { nak(c, (uint16_t)seq, "NO_SESSION"); return; }  /* 6 */
+    if (!seq_newer((uint16_t)seq, c->last_seq)) { nak(c, (uint16_t)seq, "SEQ"); return; }   /* 7 */
+    want = strcmp(tok[0], "SET") == 0 ? c->n : 0;                       /* 8: arguments */
+    if (n - 2 != want) { nak(c, (uint16_t)seq, "FORMAT"); return; }
+    for (i = 0; i < want; i++) {
+        if (!parse_digits(tok[2 + i], c->p_max, &v[i], 0)) { nak(c, (uint16_t)seq, "FORMAT"); return; }
         if (v[i] > c->p_max) over = 1;
         if (v[i] > 0) any = 1;
     }
-    if (over) { vent(c, "LIMIT"); nak(c, (uint16_t)seq, "LIMIT"); return; }
-    if (c->state == MJ_FAULT) { nak(c, (uint16_t)seq, "FAULT"); return; }
-    if (c->state != MJ_ARMED) {
-        if (any) nak(c, (uint16_t)seq, "NOT_ARMED"); else ack(c, (uint16_t)seq);
-        return;
+    if (over) { vent(c, "LIMIT"); nak(c, (uint16_t)seq, "LIMIT"); return; }             /* 9 */
+    if (c->state == MJ_FAULT && (want || strcmp(tok[0], "ARM") == 0)) {                 /* 10 */
+        nak(c, (uint16_t)seq, "FAULT"); return;
     }
-    for (i = 0; i < c->n; i++) c->setpoint[i] = v[i];
-    c->output(c->setpoint, c->n);
+    if (want && c->state != MJ_ARMED && any) { nak(c, (uint16_t)seq, "NOT_ARMED"); return; }   /* 11 */
+    c->last_seq = (uint16_t)seq;                                        /* 12: accepted */
+    c->last_valid_ms = now_ms;
+    if (strcmp(tok[0], "CLEAR") == 0 && c->state == MJ_FAULT) { c->state = MJ_VENTED; c->fault = "NONE"; }
+    else if (strcmp(tok[0], "ARM") == 0) c->state = MJ_ARMED;
+    else if (want && c->state == MJ_ARMED) {
+        for (i = 0; i < c->n; i++) c->setpoint[i] = v[i];
+        c->output(c->setpoint, c->n);
+    }
     ack(c, (uint16_t)seq);
 }

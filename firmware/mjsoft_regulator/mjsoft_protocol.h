@@ -17,7 +17,7 @@ extern "C" {
 #define MJ_PROTOCOL_VERSION 1
 #define MJ_MAX_CHANNELS 8
 #define MJ_LINE_MAX 160          /* bytes, terminator included */
-#define MJ_WATCHDOG_MS 250UL     /* ARMED and no valid frame for this long: vent, latch WATCHDOG */
+#define MJ_WATCHDOG_MS 250UL     /* ARMED and no accepted frame for this long: vent, latch WATCHDOG */
 
 enum mj_state { MJ_VENTED = 0, MJ_ARMED = 1, MJ_FAULT = 2 };
 
@@ -45,7 +45,9 @@ uint16_t mj_crc16(const char *data, int len);
 /* Power-on: vented, no session, fault cleared; outputs zero; announces BOOT. */
 void mj_boot(mj_core *c, unsigned long now_ms);
 
-/* One received line (terminator optional, modified in place); writes exactly one reply. */
+/* One received line: the bytes before its LF (a CR may end it), modified in place; `line` must have
+ * room for len + 1 bytes. A line longer than MJ_LINE_MAX may be passed cut at MJ_LINE_MAX + 1 bytes
+ * (that is how the transport tells it was over-long). Writes exactly one reply, or none for an empty line. */
 void mj_handle_line(mj_core *c, char *line, int len, unsigned long now_ms);
 
 /* Call every loop: runs the watchdog. */

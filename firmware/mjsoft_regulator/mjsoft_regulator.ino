@@ -1,4 +1,4 @@
-/* mjsoft regulator board: reference firmware for protocol v1 (docs/protocol.md).
+/* mjsoft regulator board: reference firmware for protocol v1, revision 2 (docs/protocol.md).
  *
  * Target: Arduino Uno / Nano (ATmega328P, 16 MHz), USB serial at 115200 8N1.
  * Six proportional pressure regulators (one per chamber pair), each commanded by an analog
@@ -8,7 +8,7 @@
  * Channel k of the protocol is chamber pair k in the arm's order (l_11, l_12, l_13, l_21, ...).
  * 8-bit PWM gives REG_FULL_SCALE_PA / 255 (about 2 kPa) per step; fit an I2C DAC for finer steps.
  *
- * Safety: boots vented (all commands 0 V); vents and latches WATCHDOG when ARMED and no valid
+ * Safety: boots vented (all commands 0 V); vents and latches WATCHDOG when ARMED and no accepted
  * frame arrives for 250 ms; refuses (vents, latches LIMIT) any setpoint above P_MAX_PA; honours VENT
  * always; the AVR hardware watchdog resets a hung board (which then boots vented). Set P_MAX_PA to the arm's actuation.pressure_max (models/<arm>.toml): the host refuses to
  * arm a board whose ceiling differs. Hardware vent valves, if fitted, should open on 0 V.
@@ -26,9 +26,8 @@ static const uint8_t COMMAND_PIN[N_CHANNELS] = {3, 5, 6, 9, 10, 11};
 static const uint8_t MONITOR_PIN[N_CHANNELS] = {A0, A1, A2, A3, A4, A5};
 
 static mj_core core;
-static char line[MJ_LINE_MAX + 1];
+static char line[MJ_LINE_MAX + 2];    /* kept to MJ_LINE_MAX + 1 bytes: the core refuses a longer line */
 static int line_len = 0;
-static bool overflow = false;
 
 static void write_host(const char *text, int len) { Serial.write((const uint8_t *)text, len); }
 
@@ -65,19 +64,11 @@ void loop() {
   while (Serial.available() > 0) {
     char ch = (char)Serial.read();
     if (ch == '\n') {
-      if (overflow) {
-        char bad[] = "X 0*0000";          /* answers NAK FORMAT/CRC, never acted upon */
-        mj_handle_line(&core, bad, sizeof(bad) - 1, millis());
-      } else {
-        line[line_len] = 0;
-        mj_handle_line(&core, line, line_len, millis());
-      }
+      line[line_len] = 0;
+      mj_handle_line(&core, line, line_len, millis());   /* an over-long line: NAK FORMAT, or a VENT */
       line_len = 0;
-      overflow = false;
-    } else if (line_len < MJ_LINE_MAX) {
+    } else if (line_len < MJ_LINE_MAX + 1) {
       line[line_len++] = ch;
-    } else {
-      overflow = true;
     }
   }
   mj_tick(&core, millis());
