@@ -114,14 +114,16 @@ def drive(args) -> int:
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise MjsoftError(f"{str(out)!r} exists{'' if out.is_dir() else ' as a file'}: the record needs a new "
                           "or empty folder", key="--out")
+    def check(dt):
+        try:
+            check_timing(dt=dt, slew_rate=args.slew_rate, ack_timeout=args.ack_timeout)
+        except MjsoftError as err:     # name the option, as argparse would
+            raise MjsoftError(err.reason, key="--" + err.key.replace("_", "-")) from None
+
     if args.dt is not None:
-        check_timing(dt=args.dt, slew_rate=args.slew_rate, ack_timeout=args.ack_timeout)
+        check(args.dt)
     arm, dt, commands, source = _commands(args, arm)
-    try:
-        check_timing(dt=dt, slew_rate=args.slew_rate, ack_timeout=args.ack_timeout)
-    except MjsoftError as err:     # name the option, as argparse would
-        raise MjsoftError(err.reason, key={"dt": "--dt", "slew_rate": "--slew-rate"}.get(err.key, "--ack-timeout")) \
-            from None
+    check(dt)
 
     board = None
     port = args.port

@@ -83,8 +83,8 @@ def guard(p_target: np.ndarray, p_prev: np.ndarray, *, p_max: float, max_step: f
     """
     ceil = math.floor(p_max / resolution) * resolution
     step = math.floor(max_step / resolution) * resolution
-    if not step >= 0:
-        raise ValueError(f"max_step {max_step} Pa is negative")
+    if step <= 0:
+        raise ValueError(f"max_step {max_step} Pa is below the wire resolution {resolution} Pa")
     p = np.where(np.isfinite(p_target), p_target, 0.0)
     p = np.rint(p / resolution) * resolution
     prev = np.clip(np.rint(np.asarray(p_prev, dtype=float) / resolution) * resolution, 0.0, ceil)
@@ -175,13 +175,9 @@ class CommandPipeline:
         ql, clipped = clip_lengths(qc, self.q_min, self.q_max)
         return qc, ql, clipped, np.asarray(self.map.pressure(ql), dtype=float)
 
-    def __call__(self, q, elapsed: float | None = None) -> Stage:
-        """Run all stages on one command and advance the slew state.
-
-        ``elapsed``: real time since the previous frame, s (the rig): the step is then at most
-        slew_rate × min(elapsed, dt), so a late frame never makes up for lost time."""
+    def __call__(self, q) -> Stage:
+        """Run all stages on one command and advance the slew state."""
         qc, ql, clipped, p_target = self.front(q)
-        step = self.max_step if elapsed is None else self.slew_rate * min(max(elapsed, 0.0), self.dt)
-        p, ceiling, floor, slew = guard(p_target, self.p_prev, p_max=self.p_max, max_step=step)
+        p, ceiling, floor, slew = guard(p_target, self.p_prev, p_max=self.p_max, max_step=self.max_step)
         self.p_prev = p
         return Stage(qc, ql, p_target, p, clipped, ceiling, floor, slew)

@@ -3,7 +3,7 @@
 The host side of docs/protocol.md: handshake (refuses a board whose protocol version, channel
 count or ceiling differ from the arm's), explicit ARM, one SET per command through the shared
 :class:`~mjsoft.backends.pipeline.CommandPipeline` with the slew limit applied per unit of real
-time, fault handling (missing, corrupt or malformed replies, a loss rate, NAKs, a reboot, a disarmed
+time (one SET per period at most), fault handling (missing, corrupt or malformed replies, a loss rate, NAKs, a reboot, a disarmed
 board, measured pressure above the ceiling: vent, then raise :class:`~mjsoft.backends.base.DeviceFault`
 in one line saying whether the VENT was acknowledged), and a log of every frame. With ``journal``
 every line sent or received is appended to a JSON-lines file and flushed at once, so a killed host
@@ -62,8 +62,9 @@ class PneumaticBackend(Backend):
             its ``pressure_max`` the board's ceiling.
         port: pyserial URL: ``/dev/ttyACM0``, a pty path, ``socket://host:port``.
         pressure_map: ``"paper"`` | ``"calibrated"`` | a map object.
-        dt: control period, s.  slew_rate: Pa/s; each SET moves at most slew_rate × min(real time
-            since the last SET, dt).  ack_timeout: s to wait for each reply (:func:`check_timing`).
+        dt: control period, s: SETs go out on instants at least one period apart (:meth:`command`
+            waits out the rest of a period), so a step of at most slew_rate × dt is at most slew_rate ×
+            the real time since the previous SET.  slew_rate: Pa/s.  ack_timeout: s to wait for each reply (:func:`check_timing`).
         missed_acks_allowed: consecutive missing or corrupt replies tolerated before a fault (the
             frame is logged as missed); more than LOSS_MAX in LOSS_WINDOW frames is a fault too.
         boot_timeout: s to wait for the board to answer HELLO (an Arduino resets on open).
@@ -122,9 +123,9 @@ class PneumaticBackend(Backend):
     def _write_journal(self, obj: dict) -> None:
         if self._journal is not None:
             try:
-                self._journal.write(json.dumps(obj, allow_nan=False, default=str) + "\n")
+                self._journal.write(json.dumps(obj, default=str) + "\n")
                 self._journal.flush()
-            except (OSError, ValueError):
+            except OSError:
                 self._journal = None       # a full disk must not stop the vent
 
     def _next_seq(self) -> int:
@@ -302,17 +303,21 @@ class PneumaticBackend(Backend):
             raise self._fail(f"the board is {reply.state} after ARM")
         self.pipeline.reset()
         self._armed = True
-        self._last_set = self.last_sent          # the ramp's real time starts at the ARM frame
+        self._last_set = -math.inf
         self.state, self.fault = reply.state, reply.fault
 
     def command(self, lengths) -> Report:
         """Lengths (3N,), m -> one SET frame of guarded integer-Pa setpoints -> Report."""
         if not self._armed:
             raise DeviceFault("command() on a board that is not armed", file=self.port)
-        elapsed = self.clock() - self._last_set
-        stage = self.pipeline(lengths, elapsed=elapsed)    # raises InvalidCommand before anything is sent
+        stage = self.pipeline(lengths)           # raises InvalidCommand before anything is sent
+        now = self.clock()
+        slot = max(now, self._last_set + self.pipeline.dt)   # at most one SET per period of real time
+        if slot > now:
+            time.sleep(slot - now)
+        elapsed = None if math.isinf(self._last_set) else slot - self._last_set
+        self._last_set = slot
         seq, sent, reply, raw, boot = self._exchange(P.SET, *P.to_wire(stage.p_guarded))
-        self._last_set = self.last_sent
         missed = not isinstance(reply, (P.Ack, P.Nak))
         measured = np.full(self.n, np.nan)
         state = self.state

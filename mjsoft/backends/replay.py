@@ -148,10 +148,10 @@ def run_commands(backend, commands, *, dt: float, clock=time.monotonic, sleep=ti
         if clock() >= t0 + (k + 1) * dt:        # late: its slot is over
             done.dropped += 1
             continue
-        while (now := clock()) < t0 + k * dt:
+        while (now := clock()) < t0 + k * dt - 1e-6:
             if stop is not None and stop():
                 break
-            if now - last >= beat:
+            if now >= last + beat - 1e-6:
                 last = now
                 backend.read()
                 done.heartbeats += 1

@@ -13,7 +13,7 @@ from mjsoft import cli
 from mjsoft.backends import protocol as P
 from mjsoft.backends.pipeline import resolve_map
 from mjsoft.backends.pneumatic import PneumaticBackend
-from mjsoft.backends.replay import load_commands
+from mjsoft.backends.replay import load_commands, read_journal
 from mjsoft.errors import MjsoftError
 
 
@@ -26,7 +26,7 @@ def _wild_commands(arm, T=40):
 
 def _drive(tmp_path, *extra):
     out = tmp_path / "rec"
-    rc = cli.main(["drive", "--dry-run", "--out", str(out), "--dt", "0.005", "--quiet", *extra])
+    rc = cli.main(["drive", "--dry-run", "--out", str(out), "--dt", "0.02", "--quiet", *extra])
     return rc, out
 
 
@@ -34,7 +34,8 @@ def _check_record(out, arm):
     with np.load(out / "log.npz") as log:
         pg, pm, q = log["p_guarded"], log["p_measured"], log["q_command"]
     metrics = json.loads((out / "metrics.json").read_text())
-    frames = json.loads((out / "frames.json").read_text())
+    frames = read_journal(out / "frames.jsonl")
+    assert metrics["vent_acknowledged"] is True
     assert pg.shape == q.shape and pg.shape[1] == arm.n_chambers
     assert np.all(pg >= 0) and np.all(pg <= arm.pressure_max)
     steps = np.abs(np.diff(np.vstack([np.zeros((1, pg.shape[1])), pg]), axis=0))
@@ -48,13 +49,14 @@ def _check_record(out, arm):
 def test_drive_dry_run_replay_of_an_npy(tmp_path, arm):
     src = tmp_path / "q.npy"
     np.save(src, _wild_commands(arm))
-    rc, out = _drive(tmp_path, "--replay", str(src))
+    rc, out = _drive(tmp_path, "--replay", str(src), "--slew-rate", "2e5")      # 4 kPa a frame
     assert rc == 0
     metrics, frames, pm = _check_record(out, arm)
     assert metrics["status"] == "done" and metrics["n_frames"] == 40
     assert metrics["frames_length_clipped"] > 0 and metrics["frames_slew"] > 0
     assert np.nanmax(pm) > 0
-    assert frames[-1]["kind"] == "vent" and frames[-1]["reply"].startswith("ACK")
+    vents = [f for f in frames if f.get("kind") == "vent"]
+    assert vents[-1]["reply"].startswith("ACK") and [f["rx"] for f in frames if "rx" in f][-1] == vents[-1]["reply"]
 
 
 def test_drive_replays_its_own_record_and_a_csv(tmp_path, arm, capsys):
@@ -65,7 +67,7 @@ def test_drive_replays_its_own_record_and_a_csv(tmp_path, arm, capsys):
     rc = cli.main(["drive", "--dry-run", "--replay", str(first), "--out", str(tmp_path / "again"), "--quiet"])
     assert rc == 0
     metrics, _, _ = _check_record(tmp_path / "again", arm)
-    assert metrics["n_frames"] == 20 and metrics["dt"] == 0.005       # dt taken from the record
+    assert metrics["n_frames"] == 20 and metrics["dt"] == 0.02        # dt taken from the record
 
 
 def test_drive_fault_is_one_line_and_the_record_says_so(tmp_path, arm, capsys):
@@ -86,7 +88,7 @@ def test_drive_refuses_a_real_port_without_confirmation(tmp_path, board, arm, ca
     assert rc == 2 and "without confirmation" in capsys.readouterr().err
     assert not board.received(P.ARM) and not board.received(P.SET)
     rc = cli.main(["drive", "--port", board.port, "--replay", str(src), "--out", str(tmp_path / "r2"),
-                   "--yes", "--dt", "0.005", "--quiet"])
+                   "--yes", "--dt", "0.02", "--quiet"])
     assert rc == 0 and len(board.received(P.SET)) == 5 and board.state == "VENTED"
 
 
@@ -112,7 +114,8 @@ def test_missing_replay_and_bad_arguments(tmp_path, capsys):
 def test_drive_with_the_calibrated_map(tmp_path, arm):
     src = tmp_path / "q.npy"
     np.save(src, np.tile(arm.q_max, (10, 1)))
-    rc, out = _drive(tmp_path, "--replay", str(src), "--map", "calibrated", "--slew-rate", "1e9")
+    np.save(src, np.tile(arm.q_max, (20, 1)))            # 20 frames of 100 kPa: the ramp ends on the target
+    rc, out = _drive(tmp_path, "--replay", str(src), "--map", "calibrated", "--slew-rate", "5e6")
     assert rc == 0
     with np.load(out / "log.npz") as log:
         np.testing.assert_allclose(log["p_guarded"][-1], np.rint(resolve_map(arm, "calibrated").pressure(arm.q_max)))
@@ -145,15 +148,16 @@ def test_drive_vents_and_keeps_the_record_on_sigterm(tmp_path, arm):
         assert line.startswith("frame 50:"), line + child.stderr.read()
         child.send_signal(signal.SIGTERM)
         rc = child.wait(timeout=10)
+        err = child.stderr.read()
     finally:
         if child.poll() is None:
             child.kill()
     assert rc == 128 + signal.SIGTERM
     metrics = json.loads((out / "metrics.json").read_text())
-    frames = json.loads((out / "frames.json").read_text())
-    assert metrics["status"] == "interrupted" and 0 < metrics["n_frames"] < 2000
-    assert frames[-1]["kind"] == "vent" and frames[-1]["reply"].startswith("ACK")
-    assert P.parse_ack(P.parse(frames[-1]["reply"])).state == "VENTED"
+    vents = [f for f in read_journal(out / "frames.jsonl") if f.get("kind") == "vent"]
+    assert metrics["status"] == "interrupted" and metrics["signal"] == "SIGTERM" and 0 < metrics["n_frames"] < 2000
+    assert metrics["vent_acknowledged"] is True and P.parse_ack(P.parse(vents[-1]["reply"])).state == "VENTED"
+    assert "stopped by SIGTERM" in err and "VENT acknowledged" in err
 
 
 @pytest.mark.parametrize("where", [["--pty"], ["--tcp", "127.0.0.1:0"]])
@@ -205,7 +209,9 @@ def test_bad_csv_replays_name_the_line(tmp_path, arm, text, words):
 @pytest.mark.parametrize("argv, words", [
     (["--ack-timeout", "nan"], "--ack-timeout"),      # a NaN deadline never expires
     (["--ack-timeout", "0"], "--ack-timeout"),
-    (["--ack-timeout", "1"], "watchdog"),
+    (["--ack-timeout", "1"], "--ack-timeout"),
+    (["--ack-timeout", "0.25"], "every 0.1 s"),       # the wait itself must keep the 100 ms promise
+    (["--slew-rate", "1e12"], "--slew-rate"),         # 0 -> 293 kPa in one frame
     (["--dt", "5"], "--dt"),                          # one frame would be a 5 s pressure step
     (["--steps", "0"], "--steps"),
     (["--slew-rate", "-1"], "--slew-rate"),

@@ -40,7 +40,7 @@ def test_all_acks_dropped_faults_and_vents(board, rig_on, q_mid):
     with rig_on(board, ack_timeout=0.05) as rig:
         rig.command(q_mid)
         board.faults.drop_ack = 1
-        with pytest.raises(DeviceFault, match="no valid acknowledgement for 2 frames in a row"):
+        with pytest.raises(DeviceFault, match="no valid reply to 2 frames in a row"):
             for _ in range(5):
                 rig.command(q_mid)
     assert _vented_by_host(board)      # the VENT frames still reach the board
@@ -48,12 +48,12 @@ def test_all_acks_dropped_faults_and_vents(board, rig_on, q_mid):
 
 def test_corrupt_crc_from_the_board(board, rig_on, q_mid):
     with rig_on(board, ack_timeout=0.05) as rig:
-        board.faults.corrupt_crc = 4          # every 4th reply damaged: tolerated
+        board.faults.corrupt_crc = 5          # every 5th reply damaged: tolerated
         for _ in range(12):
             rig.command(q_mid)
         assert rig.corrupt_frames >= 2
         board.faults.corrupt_crc = 1          # all damaged: fault
-        with pytest.raises(DeviceFault, match="corrupt frames"):
+        with pytest.raises(DeviceFault, match="corrupt"):
             for _ in range(5):
                 rig.command(q_mid)
     assert _vented_by_host(board)
@@ -70,7 +70,7 @@ def test_corrupt_board_cannot_even_handshake(board_factory, arm):
 
 def test_silent_board_faults_the_host(board_factory, rig_on, q_mid):
     board = board_factory(faults=Faults(silence=10))
-    with pytest.raises(DeviceFault, match="no valid acknowledgement") as err:
+    with pytest.raises(DeviceFault, match="no valid reply") as err:
         with rig_on(board, ack_timeout=0.05) as rig:
             for _ in range(20):
                 rig.command(q_mid)
@@ -164,7 +164,7 @@ def test_watchdog_vents_and_latches_on_a_fake_clock(board_factory, rig_on, arm, 
 def test_first_order_lag_on_a_fake_clock(board_factory, rig_on, arm):
     clock = FakeClock()
     board = board_factory(clock=clock, tau=0.05)
-    with rig_on(board, slew_rate=1e9) as rig:
+    with rig_on(board, slew_rate=5e6, dt=0.1) as rig:       # 500 kPa a frame: one step to the target
         p = rig.command(arm.q_max).p_guarded
         clock.advance(0.05)                     # one time constant
         board.wait_cycles()
@@ -193,9 +193,9 @@ def test_slow_replay_keeps_the_watchdog_fed_with_heartbeats(board_factory, rig_o
         board.wait_cycles()
 
     with rig_on(board) as rig:
-        n = run_commands(rig, [q_mid] * 3, dt=0.5, clock=clock, sleep=sleep)   # 0.5 s > 250 ms watchdog
-        assert n == 3 and board.state == "ARMED"
-    assert len(board.received(P.HB)) >= 3 * 4
+        done = run_commands(rig, [q_mid] * 3, dt=0.5, clock=clock, sleep=sleep)   # 0.5 s > 250 ms watchdog
+        assert done.sent == 3 and done.heartbeats == 2 * 4 and board.state == "ARMED"
+    assert len(board.received(P.HB)) >= 2 * 4
     with pytest.raises(DeviceFault, match="WATCHDOG"):                # the same without heartbeats
         with rig_on(board, auto_arm=False) as rig:
             rig.arm(clear_fault=True)

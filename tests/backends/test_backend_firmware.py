@@ -88,6 +88,7 @@ def test_firmware_limit_latch_session_and_vent_rules(firmware_port):
         assert P.parse_nak(ask(P.encode(P.ARM, 1))).reason == "NO_SESSION"
         assert ask(P.encode(P.HELLO, 5, 1)).kind == P.ID
         assert P.parse_nak(ask(P.encode(P.SET, 6, *[1000] * 6))).reason == "NOT_ARMED"
+        assert P.parse_ack(ask(P.encode(P.HB, 6))).state == "VENTED"      # a refused frame keeps its seq free
         assert P.parse_nak(ask(P.encode(P.HB, 6))).reason == "SEQ"
         assert P.parse_nak(ask(b"HB 7*0000\n")).reason == "CRC"
         assert P.parse_ack(ask(P.encode(P.ARM, 8))).state == "ARMED"
