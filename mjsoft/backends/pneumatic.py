@@ -2,10 +2,10 @@
 
 The host side of docs/protocol.md: handshake (refuses a board whose protocol version, channel
 count or ceiling differ from the arm's), explicit ARM, one SET per command through the shared
-:class:`~mjsoft.backends.pipeline.CommandPipeline` with the slew limit applied per unit of real
-time (one SET per period at most), fault handling (missing, corrupt or malformed replies, a loss rate, NAKs, a reboot, a disarmed
-board, measured pressure above the ceiling: vent, then raise :class:`~mjsoft.backends.base.DeviceFault`
-in one line saying whether the VENT was acknowledged), and a log of every frame. With ``journal``
+:class:`~mjsoft.backends.pipeline.CommandPipeline` with the slew limit per unit of real time (one
+SET per period at most), fault handling (missing, corrupt or malformed replies, a loss rate, NAKs, a
+reboot, a disarmed board, measured pressure above the ceiling: vent, then raise
+:class:`~mjsoft.backends.base.DeviceFault` in one line saying whether the VENT was acknowledged), and a log of every frame. With ``journal``
 every line sent or received is appended to a JSON-lines file and flushed at once, so a killed host
 leaves the frames that reached the wire.
 
@@ -64,7 +64,8 @@ class PneumaticBackend(Backend):
         pressure_map: ``"paper"`` | ``"calibrated"`` | a map object.
         dt: control period, s: SETs go out on instants at least one period apart (:meth:`command`
             waits out the rest of a period), so a step of at most slew_rate × dt is at most slew_rate ×
-            the real time since the previous SET.  slew_rate: Pa/s.  ack_timeout: s to wait for each reply (:func:`check_timing`).
+            the real time since the previous SET.  slew_rate: Pa/s.
+        ack_timeout: s to wait for each reply (:func:`check_timing`).
         missed_acks_allowed: consecutive missing or corrupt replies tolerated before a fault (the
             frame is logged as missed); more than LOSS_MAX in LOSS_WINDOW frames is a fault too.
         boot_timeout: s to wait for the board to answer HELLO (an Arduino resets on open).

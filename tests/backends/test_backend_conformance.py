@@ -23,7 +23,7 @@ def expand(text: str) -> bytes:
     text = re.sub(r"\{([zx]):(\d+)\}", lambda m: ("0" if m.group(1) == "z" else "x") * int(m.group(2)), text)
     while "*{crc}" in text:
         head, tail = text.split("*{crc}", 1)
-        text = head + "*%04X" % P.crc16(head.rsplit("\n", 1)[-1].encode()) + tail
+        text = f"{head}*{P.crc16(head.rsplit(chr(10), 1)[-1].encode()):04X}{tail}"
     return text.encode()
 
 
