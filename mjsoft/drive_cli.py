@@ -98,8 +98,8 @@ def drive(args) -> int:
     """Handler of ``mjsoft drive``."""
     from mjsoft.arm import load_arm
     from mjsoft.backends.base import DeviceFault, SignalFlag, log_arrays
-    from mjsoft.backends.pipeline import InvalidCommand
-    from mjsoft.backends.pneumatic import PneumaticBackend, check_timing, vent_words
+    from mjsoft.backends.pipeline import InvalidCommand, check_timing
+    from mjsoft.backends.pneumatic import PneumaticBackend, vent_words
     from mjsoft.backends.replay import RigRecord, run_commands, summarize
 
     arm = load_arm(args.arm)
@@ -244,8 +244,7 @@ def register(sub) -> None:
     """Add ``drive`` and ``fake-device`` to the ``mjsoft`` sub-command parsers."""
     from mjsoft.backends import protocol as P
     from mjsoft.backends.fake_device import Faults
-    from mjsoft.backends.pipeline import DEFAULT_SLEW_RATE, MAX_DT
-    from mjsoft.backends.pneumatic import MAX_SLEW_RATE
+    from mjsoft.backends.pipeline import DEFAULT_SLEW_RATE, MAX_DT, MAX_SLEW_RATE
 
     d = sub.add_parser("drive", help="drive the pneumatic rig with a policy or a recorded command stream",
                        description="Run the navigation policy (--task) or replay recorded chamber lengths "

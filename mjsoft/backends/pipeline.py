@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from mjsoft.backends import protocol as P
 from mjsoft.errors import MjsoftError
 
 DEFAULT_SLEW_RATE = 1.0e6     # Pa/s: 0 -> 300 kPa in 0.3 s (estimate, gentle on the elastomer)
@@ -22,6 +23,29 @@ DEFAULT_DT = 0.02             # s, control period (50 Hz)
 MAX_DT = 0.1                  # s, longest control period: each frame may step by slew_rate × dt, so a long
                               # period would turn the ramp into one jump (0.1 s: 100 kPa at the default rate)
 RESOLUTION = 1.0              # Pa, the wire's pressure quantum (integer Pa)
+MAX_SLEW_RATE = 5.0e6         # Pa/s, the rig's ceiling: 0 -> 300 kPa in 60 ms, about the regulators' own response
+
+
+def check_timing(*, dt: float, slew_rate: float, ack_timeout: float, watchdog: float = P.WATCHDOG_S) -> None:
+    """The rig's timing limits, checked before connecting; MjsoftError naming the argument.
+
+    ``dt`` in (0, MAX_DT]; ``slew_rate`` in (0, MAX_SLEW_RATE]; ``ack_timeout`` in (0, HEARTBEAT_S] (no other
+    frame goes out while the host waits, so the wait must keep the promise of a frame every 100 ms) and
+    ``ack_timeout + dt + WATCHDOG_MARGIN_S`` below the board's watchdog (a lost reply, then the next slot).
+    """
+    def bad(x, hi):
+        return not (isinstance(x, (int, float)) and math.isfinite(x) and 0 < x <= hi)
+    if bad(dt, MAX_DT):
+        raise MjsoftError(f"must lie in (0, {MAX_DT:g}] s (each frame may change the pressure by slew rate "
+                          f"× period), got {dt}", key="dt")
+    if bad(slew_rate, MAX_SLEW_RATE):
+        raise MjsoftError(f"must lie in (0, {MAX_SLEW_RATE:g}] Pa/s, got {slew_rate}", key="slew_rate")
+    if bad(ack_timeout, P.HEARTBEAT_S):
+        raise MjsoftError(f"must lie in (0, {P.HEARTBEAT_S:g}] s (a frame at least every {P.HEARTBEAT_S:g} s, "
+                          f"also while waiting for a reply), got {ack_timeout}", key="ack_timeout")
+    if ack_timeout + dt + P.WATCHDOG_MARGIN_S >= watchdog:
+        raise MjsoftError(f"ack timeout {ack_timeout:g} s + period {dt:g} s + margin {P.WATCHDOG_MARGIN_S:g} s "
+                          f"must stay under the board's {watchdog:g} s watchdog", key="ack_timeout")
 
 
 class InvalidCommand(ValueError):

@@ -5,9 +5,9 @@ count or ceiling differ from the arm's), explicit ARM, one SET per command throu
 :class:`~mjsoft.backends.pipeline.CommandPipeline` with the slew limit per unit of real time (one
 SET per period at most), fault handling (missing, corrupt or malformed replies, a loss rate, NAKs, a
 reboot, a disarmed board, measured pressure above the ceiling: vent, then raise
-:class:`~mjsoft.backends.base.DeviceFault` in one line saying whether the VENT was acknowledged), and a log of every frame. With ``journal``
-every line sent or received is appended to a JSON-lines file and flushed at once, so a killed host
-leaves the frames that reached the wire.
+:class:`~mjsoft.backends.base.DeviceFault` in one line saying whether the VENT was acknowledged),
+and a log of every frame. With ``journal`` every line sent or received is appended to a JSON-lines
+file and flushed at once, so a killed host leaves the frames that reached the wire.
 
 There is deliberately no background heartbeat thread: if the host program hangs, the board's
 watchdog must vent the rig, and a live thread would hide the hang. Call :meth:`read` (a
@@ -25,33 +25,10 @@ import numpy as np
 
 from mjsoft.backends import protocol as P
 from mjsoft.backends.base import Backend, DeviceFault, Report, Telemetry, report_entry
-from mjsoft.backends.pipeline import DEFAULT_DT, DEFAULT_SLEW_RATE, MAX_DT, CommandPipeline
+from mjsoft.backends.pipeline import DEFAULT_DT, DEFAULT_SLEW_RATE, CommandPipeline, check_timing
 from mjsoft.errors import MjsoftError
 
-MAX_SLEW_RATE = 5.0e6     # Pa/s: 0 -> 300 kPa in 60 ms, about the regulators' own response; faster is a jump
 LOSS_WINDOW, LOSS_MAX = 10, 2   # more than LOSS_MAX missed replies among the last LOSS_WINDOW frames: a fault
-
-
-def check_timing(*, dt: float, slew_rate: float, ack_timeout: float, watchdog: float = P.WATCHDOG_S) -> None:
-    """The rig's timing limits, checked before connecting; MjsoftError naming the argument.
-
-    ``dt`` in (0, MAX_DT]; ``slew_rate`` in (0, MAX_SLEW_RATE]; ``ack_timeout`` in (0, HEARTBEAT_S] (no other
-    frame goes out while the host waits, so the wait must keep the promise of a frame every 100 ms) and
-    ``ack_timeout + dt + WATCHDOG_MARGIN_S`` below the board's watchdog (a lost reply, then the next slot).
-    """
-    def bad(x, hi):
-        return not (isinstance(x, (int, float)) and math.isfinite(x) and 0 < x <= hi)
-    if bad(dt, MAX_DT):
-        raise MjsoftError(f"must lie in (0, {MAX_DT:g}] s (each frame may change the pressure by slew rate "
-                          f"× period), got {dt}", key="dt")
-    if bad(slew_rate, MAX_SLEW_RATE):
-        raise MjsoftError(f"must lie in (0, {MAX_SLEW_RATE:g}] Pa/s, got {slew_rate}", key="slew_rate")
-    if bad(ack_timeout, P.HEARTBEAT_S):
-        raise MjsoftError(f"must lie in (0, {P.HEARTBEAT_S:g}] s (a frame at least every {P.HEARTBEAT_S:g} s, "
-                          f"also while waiting for a reply), got {ack_timeout}", key="ack_timeout")
-    if ack_timeout + dt + P.WATCHDOG_MARGIN_S >= watchdog:
-        raise MjsoftError(f"ack timeout {ack_timeout:g} s + period {dt:g} s + margin {P.WATCHDOG_MARGIN_S:g} s "
-                          f"must stay under the board's {watchdog:g} s watchdog", key="ack_timeout")
 
 
 class PneumaticBackend(Backend):
