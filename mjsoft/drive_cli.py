@@ -186,8 +186,10 @@ def drive(args) -> int:
             metrics.update(frames_dropped=paced.dropped, heartbeats=paced.heartbeats)
         message = None if error is None else metrics["fault"]
         if flag.signum is not None:
-            metrics.update(status="interrupted", signal=signal.Signals(flag.signum).name)
-            message, rc = f"stopped by {metrics['signal']}", 128 + flag.signum
+            metrics["signal"] = signal.Signals(flag.signum).name
+            if error is None:
+                metrics["status"] = "interrupted"
+                message, rc = f"stopped by {metrics['signal']}", 128 + flag.signum
         if record is not None:
             metrics.update(summarize(log_arrays(backend.log(), arm.n_chambers), p_max=backend.pipeline.p_max,
                                      max_step=backend.pipeline.max_step))
@@ -262,9 +264,9 @@ def register(sub) -> None:
                    "record is resampled to 0.02)")
     d.add_argument("--slew-rate", type=argtypes.positive_float, default=DEFAULT_SLEW_RATE,
                    help=f"largest pressure rate, Pa/s, at most {MAX_SLEW_RATE:g} (default {DEFAULT_SLEW_RATE:g})")
-    d.add_argument("--ack-timeout", type=argtypes.positive_float, default=0.1,
-                   help=f"s to wait for each reply, at most {P.HEARTBEAT_S:g}; with the period and a "
-                   f"{P.WATCHDOG_MARGIN_S:g} s margin under the board's {P.WATCHDOG_S:g} s watchdog")
+    d.add_argument("--ack-timeout", type=argtypes.positive_float, default=P.HOST_IDLE_S,
+                   help=f"s to wait for each reply, at most and by default {P.HOST_IDLE_S:g}; with the period "
+                   f"and a {P.WATCHDOG_MARGIN_S:g} s margin under the board's {P.WATCHDOG_S:g} s watchdog")
     d.add_argument("--steps", type=argtypes.positive_int, default=None, help="stop after this many frames")
     d.add_argument("--out", help="record folder (default renders/<UTC time>_drive)")
     d.add_argument("--yes", action="store_true", help="arm without asking (scripts)")

@@ -29,8 +29,8 @@ MAX_SLEW_RATE = 5.0e6         # Pa/s, the rig's ceiling: 0 -> 300 kPa in 60 ms, 
 def check_timing(*, dt: float, slew_rate: float, ack_timeout: float, watchdog: float = P.WATCHDOG_S) -> None:
     """The rig's timing limits, checked before connecting; MjsoftError naming the argument.
 
-    ``dt`` in (0, MAX_DT]; ``slew_rate`` in (0, MAX_SLEW_RATE]; ``ack_timeout`` in (0, HEARTBEAT_S] (no other
-    frame goes out while the host waits, so the wait must keep the promise of a frame every 100 ms) and
+    ``dt`` in (0, MAX_DT]; ``slew_rate`` in (0, MAX_SLEW_RATE]; ``ack_timeout`` in (0, HOST_IDLE_S] (no other
+    frame goes out while the host waits, so the wait must keep the promise of a frame every HEARTBEAT_S) and
     ``ack_timeout + dt + WATCHDOG_MARGIN_S`` below the board's watchdog (a lost reply, then the next slot).
     """
     def bad(x, hi):
@@ -40,8 +40,8 @@ def check_timing(*, dt: float, slew_rate: float, ack_timeout: float, watchdog: f
                           f"× period), got {dt}", key="dt")
     if bad(slew_rate, MAX_SLEW_RATE):
         raise MjsoftError(f"must lie in (0, {MAX_SLEW_RATE:g}] Pa/s, got {slew_rate}", key="slew_rate")
-    if bad(ack_timeout, P.HEARTBEAT_S):
-        raise MjsoftError(f"must lie in (0, {P.HEARTBEAT_S:g}] s (a frame at least every {P.HEARTBEAT_S:g} s, "
+    if bad(ack_timeout, P.HOST_IDLE_S):
+        raise MjsoftError(f"must lie in (0, {P.HOST_IDLE_S:g}] s (a frame at least every {P.HEARTBEAT_S:g} s, "
                           f"also while waiting for a reply), got {ack_timeout}", key="ack_timeout")
     if ack_timeout + dt + P.WATCHDOG_MARGIN_S >= watchdog:
         raise MjsoftError(f"ack timeout {ack_timeout:g} s + period {dt:g} s + margin {P.WATCHDOG_MARGIN_S:g} s "

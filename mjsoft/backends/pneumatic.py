@@ -54,7 +54,7 @@ class PneumaticBackend(Backend):
     """
 
     def __init__(self, arm, port: str, *, pressure_map="paper", dt: float = DEFAULT_DT,
-                 slew_rate: float = DEFAULT_SLEW_RATE, ack_timeout: float = 0.1,
+                 slew_rate: float = DEFAULT_SLEW_RATE, ack_timeout: float = P.HOST_IDLE_S,
                  missed_acks_allowed: int = 1, boot_timeout: float = 3.0, over_tolerance: float = 0.1,
                  baudrate: int = P.BAUDRATE, auto_arm: bool = True, journal=None, serial=None,
                  clock=time.monotonic):

@@ -21,7 +21,8 @@ BAUDRATE = 115200
 MAX_LINE = 160            # bytes of a line, CR and LF included; a longer line is refused (FORMAT)
 SEQ_MOD = 65536
 WATCHDOG_S = 0.25         # the board vents and latches WATCHDOG after this long without an accepted frame
-HEARTBEAT_S = 0.1         # the host sends some frame at least this often while armed
+HEARTBEAT_S = 0.1         # the host sends some frame at least this often while armed, waiting included
+HOST_IDLE_S = 0.08        # so it sends a heartbeat after this long idle, and waits at most this for a reply
 WATCHDOG_MARGIN_S = 0.04  # host scheduling slack: ack timeout + period + this must stay under the watchdog
 
 # Host -> device frame types.

@@ -4,7 +4,7 @@ length arrays, a policy's output for instance).
 
 * :func:`load_commands`, :func:`resample` -- a recorded stream, at the control period.
 * :func:`run_commands` -- one command per period in real time: a late frame is dropped, never caught
-  up, and a heartbeat goes out whenever 100 ms would pass without a frame.
+  up, and a heartbeat goes out after 80 ms without a frame (the board is promised one every 100 ms).
 * :class:`RigRecord` -- the record folder of a rig run, safe against a kill: ``frames.jsonl`` (every
   line on the wire and every host event, flushed as it happens) and ``metrics.json`` status
   "partial" from the start; on :meth:`RigRecord.finish` ``log.npz`` and the final ``metrics.json``,
@@ -137,11 +137,11 @@ def run_commands(backend, commands, *, dt: float, clock=time.monotonic, sleep=ti
     """Send command k at ``t0 + k·dt`` (real time, ``clock``). A command whose slot has passed when
     it comes up is dropped (the stream stays in real time; nothing is sent back to back to catch
     up). While waiting for a slot, ``backend.read()`` (a heartbeat) goes out whenever ``heartbeat``
-    (default HEARTBEAT_S) has passed since the last frame, so the board's watchdog stays fed.
+    (default HOST_IDLE_S) has passed since the last frame, so the board's watchdog stays fed.
     ``stop()`` (e.g. a signal flag) is checked before every frame; True ends the run.
     """
-    from mjsoft.backends.protocol import HEARTBEAT_S
-    beat = HEARTBEAT_S if heartbeat is None else heartbeat
+    from mjsoft.backends.protocol import HOST_IDLE_S
+    beat = HOST_IDLE_S if heartbeat is None else heartbeat
     done = Paced()
     t0 = last = clock()
     for k, q in enumerate(commands):

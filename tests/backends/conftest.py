@@ -44,7 +44,7 @@ def rig_on(arm):
 
     @contextlib.contextmanager
     def on(board, *, arm=arm, **kwargs):
-        kwargs.setdefault("ack_timeout", 0.1)
+        kwargs.setdefault("ack_timeout", 0.08)
         kwargs.setdefault("boot_timeout", 1.0)
         with PneumaticBackend(arm, board.port, **kwargs) as rig:
             yield rig

@@ -166,7 +166,7 @@ def test_fake_device_command(where, arm):
     try:
         port = child.stdout.readline().strip()
         assert port.startswith("/dev/") or port.startswith("socket://127.0.0.1:"), child.stderr.read()
-        with PneumaticBackend(arm, port, ack_timeout=0.1, boot_timeout=2.0) as rig:
+        with PneumaticBackend(arm, port, ack_timeout=0.08, boot_timeout=2.0) as rig:
             reports = [rig.command(arm.l_mid) for _ in range(12)]
         assert any(r.missed for r in reports) and reports[-1].state == "ARMED"
         child.send_signal(signal.SIGINT)

@@ -175,7 +175,7 @@ def test_tcp_transport(arm, q_mid):
     board = FakeRegulatorBoard.on_tcp(n_channels=6, p_max=arm.pressure_max).start()
     try:
         assert board.port.startswith("socket://127.0.0.1:")
-        with PneumaticBackend(arm, board.port, ack_timeout=0.1, boot_timeout=1.0) as rig:
+        with PneumaticBackend(arm, board.port, ack_timeout=0.08, boot_timeout=1.0) as rig:
             for _ in range(5):
                 assert rig.command(q_mid).state == "ARMED"
         assert board.received(P.VENT)
@@ -194,8 +194,8 @@ def test_slow_replay_keeps_the_watchdog_fed_with_heartbeats(board_factory, rig_o
 
     with rig_on(board) as rig:
         done = run_commands(rig, [q_mid] * 3, dt=0.5, clock=clock, sleep=sleep)   # 0.5 s > 250 ms watchdog
-        assert done.sent == 3 and done.heartbeats == 2 * 4 and board.state == "ARMED"
-    assert len(board.received(P.HB)) >= 2 * 4
+        assert done.sent == 3 and done.heartbeats == 2 * 6 and board.state == "ARMED"   # every 80 ms
+    assert len(board.received(P.HB)) >= 2 * 6
     with pytest.raises(DeviceFault, match="WATCHDOG"):                # the same without heartbeats
         with rig_on(board, auto_arm=False) as rig:
             rig.arm(clear_fault=True)

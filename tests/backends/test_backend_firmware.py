@@ -58,7 +58,7 @@ def firmware_port(sim_board_exe):
 
 def test_firmware_core_runs_the_host_pipeline(firmware_port, arm):
     port = firmware_port()
-    with PneumaticBackend(arm, port, ack_timeout=0.1, boot_timeout=2.0) as rig:
+    with PneumaticBackend(arm, port, ack_timeout=0.08, boot_timeout=2.0) as rig:
         assert rig.identity == P.Identity("mjsoft-host-1.0", 1, 6, 300000.0)
         for _ in range(30):
             r = rig.command(arm.q_max)
@@ -72,7 +72,7 @@ def test_firmware_core_runs_the_host_pipeline(firmware_port, arm):
 @pytest.mark.parametrize("kwargs, words", [({"n_channels": 4}, "4 channels"), ({"p_max": 200000}, "ceiling")])
 def test_firmware_mismatch_is_refused(firmware_port, arm, kwargs, words):
     with pytest.raises(MjsoftError, match=f"refusing to arm.*{words}"):
-        with PneumaticBackend(arm, firmware_port(**kwargs), ack_timeout=0.1, boot_timeout=2.0):
+        with PneumaticBackend(arm, firmware_port(**kwargs), ack_timeout=0.08, boot_timeout=2.0):
             pass
 
 
@@ -102,7 +102,7 @@ def test_firmware_limit_latch_session_and_vent_rules(firmware_port):
 
 
 def test_firmware_watchdog(firmware_port, arm):
-    with PneumaticBackend(arm, firmware_port(), ack_timeout=0.1, boot_timeout=2.0) as rig:
+    with PneumaticBackend(arm, firmware_port(), ack_timeout=0.08, boot_timeout=2.0) as rig:
         rig.command(arm.l_mid)
         time.sleep(0.35)                            # the host goes quiet past 250 ms
         with pytest.raises(DeviceFault, match="WATCHDOG"):

@@ -92,7 +92,7 @@ def wire_rig():
     # the board's own over-limit protection is switched off: only the host guard stands between
     board = FakeRegulatorBoard.on_pty(n_channels=N, p_max=arm.pressure_max,
                                       faults=Faults(accept_over_limit=True)).start()
-    rig = PneumaticBackend(arm, board.port, ack_timeout=0.1, boot_timeout=1.0, dt=0.01, slew_rate=3e6)
+    rig = PneumaticBackend(arm, board.port, ack_timeout=0.08, boot_timeout=1.0, dt=0.01, slew_rate=3e6)
     with rig:
         yield board, rig
     board.stop()

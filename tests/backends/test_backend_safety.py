@@ -80,7 +80,7 @@ CHILD = textwrap.dedent("""
     from mjsoft import load_arm
     from mjsoft.backends.pneumatic import PneumaticBackend
     arm = load_arm("proto2")
-    with PneumaticBackend(arm, sys.argv[1], ack_timeout=0.1) as rig:
+    with PneumaticBackend(arm, sys.argv[1], ack_timeout=0.08) as rig:
         for _ in range(3):
             rig.command(arm.l_mid)
         print("READY", flush=True)
