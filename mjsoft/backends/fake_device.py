@@ -300,6 +300,8 @@ class FakeRegulatorBoard:
         while not self._stop.is_set():
             if self._server is not None and self._conn is None:
                 self._accept()
+                with self.lock:            # no host: the watchdog still runs, as on a board with its cable out
+                    self.core.tick(self.clock())
                 self.cycles += 1
                 continue
             fd = self._fd if self._conn is None else self._conn.fileno()

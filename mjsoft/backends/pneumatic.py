@@ -111,13 +111,15 @@ class PneumaticBackend(Backend):
         return self._seq
 
     def _send(self, line: bytes) -> None:
+        # Journalled first: a host killed in between leaves a frame in the journal that may not have
+        # left, never one on the wire that the journal lacks.
+        self._write_journal({"t": self._t(), "tx": line.decode("ascii", "replace").rstrip()})
         try:
             self._ser.write(line)
             self._ser.flush()
         except Exception as err:  # pyserial raises several types
             raise DeviceFault(f"cannot write to the board: {err}", file=self.port) from None
         self.last_sent = self.clock()
-        self._write_journal({"t": self._t(), "tx": line.decode("ascii", "replace").rstrip()})
 
     def _readline(self, deadline: float) -> bytes | None:
         """One line before the deadline (real time), or None."""
@@ -248,7 +250,10 @@ class PneumaticBackend(Backend):
                               + f" (firmware {ident.firmware})", file=self.port)
 
     def _heartbeat(self) -> P.Ack:
-        seq, sent, reply, raw, boot = self._exchange(P.HB)
+        try:
+            seq, sent, reply, raw, boot = self._exchange(P.HB)
+        except DeviceFault as err:
+            raise self._fail(err.reason) from None
         self._entry("hb", seq, sent, raw)
         if boot and self._armed:
             raise self._fail("the board rebooted mid-run")
@@ -295,7 +300,10 @@ class PneumaticBackend(Backend):
             time.sleep(slot - now)
         elapsed = None if math.isinf(self._last_set) else slot - self._last_set
         self._last_set = slot
-        seq, sent, reply, raw, boot = self._exchange(P.SET, *P.to_wire(stage.p_guarded))
+        try:
+            seq, sent, reply, raw, boot = self._exchange(P.SET, *P.to_wire(stage.p_guarded))
+        except DeviceFault as err:           # the link died (unplugged): vent what can be vented, say so
+            raise self._fail(err.reason) from None
         missed = not isinstance(reply, (P.Ack, P.Nak))
         measured = np.full(self.n, np.nan)
         state = self.state

@@ -1,6 +1,11 @@
 """Fixtures for the backend tests: a fake regulator board on a real pty, the proto2 arm."""
 
 import contextlib
+import os
+import pathlib
+import shutil
+import subprocess
+import tty
 
 import numpy as np
 import pytest
@@ -56,3 +61,38 @@ def rig_on(arm):
 def q_mid(arm):
     """A mid-range length command (3N,), m."""
     return np.asarray(arm.l_mid, dtype=float)
+
+
+FIRMWARE = pathlib.Path(__file__).resolve().parents[2] / "firmware"
+
+
+@pytest.fixture(scope="session")
+def sim_board_exe(tmp_path_factory):
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    out = tmp_path_factory.mktemp("fw")
+    subprocess.run(["sh", str(FIRMWARE / "build.sh"), "host"], check=True, env=dict(os.environ, OUT_DIR=str(out)),
+                   capture_output=True, timeout=60)
+    return out / "sim_board"
+
+
+@pytest.fixture
+def firmware_port(sim_board_exe):
+    """start(n_channels, p_max) -> the pty path of a running host build of the firmware."""
+    procs, fds = [], []
+
+    def start(n_channels=6, p_max=300000):
+        master, slave = os.openpty()
+        tty.setraw(master)
+        tty.setraw(slave)
+        procs.append(subprocess.Popen([str(sim_board_exe), str(n_channels), str(p_max)], stdin=master,
+                                      stdout=master))
+        fds.extend([master, slave])
+        return os.ttyname(slave)
+
+    yield start
+    for p in procs:
+        p.kill()
+        p.wait(timeout=5)
+    for fd in fds:
+        os.close(fd)

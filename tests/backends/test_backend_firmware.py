@@ -10,7 +10,6 @@ import pathlib
 import shutil
 import subprocess
 import time
-import tty
 
 import numpy as np
 import pytest
@@ -22,38 +21,6 @@ from mjsoft.backends.pneumatic import PneumaticBackend
 from mjsoft.errors import MjsoftError
 
 FIRMWARE = pathlib.Path(__file__).resolve().parents[2] / "firmware"
-
-
-@pytest.fixture(scope="module")
-def sim_board_exe(tmp_path_factory):
-    if shutil.which("cc") is None:
-        pytest.skip("no C compiler")
-    out = tmp_path_factory.mktemp("fw")
-    subprocess.run(["sh", str(FIRMWARE / "build.sh"), "host"], check=True, env=dict(os.environ, OUT_DIR=str(out)),
-                   capture_output=True, timeout=60)
-    return out / "sim_board"
-
-
-@pytest.fixture
-def firmware_port(sim_board_exe):
-    """start(n_channels, p_max) -> the pty path of a running host build of the firmware."""
-    procs, fds = [], []
-
-    def start(n_channels=6, p_max=300000):
-        master, slave = os.openpty()
-        tty.setraw(master)
-        tty.setraw(slave)
-        procs.append(subprocess.Popen([str(sim_board_exe), str(n_channels), str(p_max)], stdin=master,
-                                      stdout=master))
-        fds.extend([master, slave])
-        return os.ttyname(slave)
-
-    yield start
-    for p in procs:
-        p.kill()
-        p.wait(timeout=5)
-    for fd in fds:
-        os.close(fd)
 
 
 def test_firmware_core_runs_the_host_pipeline(firmware_port, arm):
