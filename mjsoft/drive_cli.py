@@ -100,7 +100,7 @@ def drive(args) -> int:
     from mjsoft.backends.base import DeviceFault, SignalFlag, log_arrays
     from mjsoft.backends.pipeline import InvalidCommand, check_timing
     from mjsoft.backends.pneumatic import PneumaticBackend, vent_words
-    from mjsoft.backends.replay import RigRecord, run_commands, summarize
+    from mjsoft.backends.replay import RigRecord, check_record_folder, run_commands, summarize
 
     arm = load_arm(args.arm)
     if arm.planar:
@@ -111,9 +111,8 @@ def drive(args) -> int:
         raise MjsoftError("--fault injects faults into the fake board: only with --dry-run", key="--fault")
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
     out = pathlib.Path(args.out) if args.out else pathlib.Path("renders") / f"{stamp}_drive"
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise MjsoftError(f"{str(out)!r} exists{'' if out.is_dir() else ' as a file'}: the record needs a new "
-                          "or empty folder", key="--out")
+    check_record_folder(out)
+
     def check(dt):
         try:
             check_timing(dt=dt, slew_rate=args.slew_rate, ack_timeout=args.ack_timeout)
@@ -193,8 +192,11 @@ def drive(args) -> int:
         if record is not None:
             metrics.update(summarize(log_arrays(backend.log(), arm.n_chambers), p_max=backend.pipeline.p_max,
                                      max_step=backend.pipeline.max_step))
-            record.finish(backend.log(), metrics, arm.n_chambers)
-            print(f"record: {out}")
+            try:
+                record.finish(backend.log(), metrics, arm.n_chambers)
+                print(f"record: {out}")
+            except OSError as err:          # a full disk: frames.jsonl still holds every frame
+                message, rc = f"{message or 'done'}; cannot finish the record: {err.strerror or err}", 2
     words = vent_words(acked)
     if message is None:
         print(f"mjsoft drive: done, {metrics['n_frames']} frames; {words}", file=sys.stderr)

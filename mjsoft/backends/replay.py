@@ -204,6 +204,13 @@ def summarize(arrays: dict, *, p_max: float, max_step: float) -> dict:
     }
 
 
+def check_record_folder(out: pathlib.Path) -> None:
+    """A record goes to a new or empty folder, never over another one (MjsoftError naming ``--out``)."""
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise MjsoftError(f"{str(out)!r} exists{'' if out.is_dir() else ' as a file'}: the record needs a new "
+                          "or empty folder", key="--out")
+
+
 class RigRecord:
     """The record folder of one rig run; survives a kill (module docstring).
 
@@ -216,9 +223,7 @@ class RigRecord:
         from mjsoft.record import versions, write_json
         self.path = pathlib.Path(out)
         self._created = not self.path.exists()
-        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
-            raise MjsoftError(f"{str(self.path)!r} exists{'' if self.path.is_dir() else ' as a file'}: the record "
-                              "needs a new or empty folder", key="--out")
+        check_record_folder(self.path)
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             write_json(self.path / "params.json", jsonable(params))
