@@ -186,7 +186,7 @@ def _board_sets(board):
 
 @pytest.mark.parametrize("delay", [0.0, 0.011, 0.037])
 def test_a_signal_while_waiting_for_a_reply_loses_no_frame(tmp_path, board_factory, delay):
-    board = board_factory(faults=Faults(lag=50))              # the host spends most of its time waiting
+    board = board_factory(faults=Faults(lag=30))              # the host spends most of its time waiting
     child, out = _drive_child(tmp_path, board)
     time.sleep(delay)
     child.send_signal(signal.SIGINT)
