@@ -15,13 +15,38 @@ import math
 
 import numpy as np
 
+from mjsoft.backends import protocol as P
 from mjsoft.errors import MjsoftError
+from mjsoft.pressure_map import get_map
 
 DEFAULT_SLEW_RATE = 1.0e6     # Pa/s: 0 -> 300 kPa in 0.3 s (estimate, gentle on the elastomer)
 DEFAULT_DT = 0.02             # s, control period (50 Hz)
 MAX_DT = 0.1                  # s, longest control period: each frame may step by slew_rate × dt, so a long
                               # period would turn the ramp into one jump (0.1 s: 100 kPa at the default rate)
 RESOLUTION = 1.0              # Pa, the wire's pressure quantum (integer Pa)
+MAX_SLEW_RATE = 5.0e6         # Pa/s, the rig's ceiling: 0 -> 300 kPa in 60 ms, about the regulators' own response
+
+
+def check_timing(*, dt: float, slew_rate: float, ack_timeout: float, watchdog: float = P.WATCHDOG_S) -> None:
+    """The rig's timing limits, checked before connecting; MjsoftError naming the argument.
+
+    ``dt`` in (0, MAX_DT]; ``slew_rate`` in (0, MAX_SLEW_RATE]; ``ack_timeout`` in (0, HOST_IDLE_S] (no other
+    frame goes out while the host waits, so the wait must keep the promise of a frame every HEARTBEAT_S) and
+    ``ack_timeout + dt + WATCHDOG_MARGIN_S`` below the board's watchdog (a lost reply, then the next slot).
+    """
+    def bad(x, hi):
+        return not (isinstance(x, (int, float)) and math.isfinite(x) and 0 < x <= hi)
+    if bad(dt, MAX_DT):
+        raise MjsoftError(f"must lie in (0, {MAX_DT:g}] s (each frame may change the pressure by slew rate "
+                          f"× period), got {dt}", key="dt")
+    if bad(slew_rate, MAX_SLEW_RATE):
+        raise MjsoftError(f"must lie in (0, {MAX_SLEW_RATE:g}] Pa/s, got {slew_rate}", key="slew_rate")
+    if bad(ack_timeout, P.HOST_IDLE_S):
+        raise MjsoftError(f"must lie in (0, {P.HOST_IDLE_S:g}] s (a frame at least every {P.HEARTBEAT_S:g} s, "
+                          f"also while waiting for a reply), got {ack_timeout}", key="ack_timeout")
+    if ack_timeout + dt + P.WATCHDOG_MARGIN_S >= watchdog:
+        raise MjsoftError(f"ack timeout {ack_timeout:g} s + period {dt:g} s + margin {P.WATCHDOG_MARGIN_S:g} s "
+                          f"must stay under the board's {watchdog:g} s watchdog", key="ack_timeout")
 
 
 class InvalidCommand(ValueError):
@@ -95,54 +120,23 @@ def guard(p_target: np.ndarray, p_prev: np.ndarray, *, p_max: float, max_step: f
     return np.clip(p, lo, hi), ceiling, floor, slew
 
 
-# --- pressure maps -----------------------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class LinearMap:
-    """p = gain·q + offset per channel (the paper's map has offset 0). Fallback for pressure_map."""
-
-    gain: np.ndarray
-    offset: np.ndarray
-
-    def pressure(self, q) -> np.ndarray:
-        return self.gain * np.asarray(q, dtype=float) + self.offset
-
-    def length(self, p) -> np.ndarray:
-        return (np.asarray(p, dtype=float) - self.offset) / self.gain
-
-
-def resolve_map(arm, which="paper"):
-    """The pressure map object: ``"paper"``, ``"calibrated"`` (mjsoft.pressure_map) or a map object.
-
-    Any object with ``pressure(q)`` and ``length(p)`` is used as it is. Without mjsoft.pressure_map
-    the paper's map comes straight from the arm (Sec. IV: p_ij = E·A_w/(A·L0)·l_ij).
-    """
-    if hasattr(which, "pressure") and hasattr(which, "length"):
-        return which
-    if which not in ("paper", "calibrated"):
-        raise MjsoftError(f"unknown pressure map {which!r} (paper or calibrated)", key="map")
-    try:
-        from mjsoft.pressure_map import get_map
-    except ImportError:
-        if which == "calibrated":
-            raise MjsoftError("the calibrated pressure map needs mjsoft.pressure_map, which is not "
-                              "available", key="map") from None
-        return LinearMap(np.asarray(arm.pressure_gain, dtype=float), np.zeros(arm.n_chambers))
-    return get_map(arm, which)
-
-
 # --- the stateful wrapper ----------------------------------------------------------------------------
 class CommandPipeline:
     """Lengths -> guarded pressures for one arm; remembers the last guarded pressure for the slew limit.
 
     Args:
         arm: :class:`mjsoft.arm.Arm` (limits, channel count, ceiling).
-        pressure_map: ``"paper"``, ``"calibrated"`` or a map object (see :func:`resolve_map`).
-        dt: control period, s.  slew_rate: largest pressure rate, Pa/s.
+        pressure_map: ``"paper"``, ``"calibrated"``, a map object, or None for the arm's own
+            (``arm.actuation.pressure_map``; see :func:`mjsoft.pressure_map.get_map`).
+        dt: control period, s (default the arm's ``actuation.period``).
+        slew_rate: largest pressure rate, Pa/s (default the arm's ``actuation.slew_rate``).
         p_max: ceiling, Pa; default the arm's ``pressure_max`` (never above it).
     """
 
-    def __init__(self, arm, pressure_map="paper", *, dt: float = DEFAULT_DT,
-                 slew_rate: float = DEFAULT_SLEW_RATE, p_max: float | None = None):
+    def __init__(self, arm, pressure_map=None, *, dt: float | None = None, slew_rate: float | None = None,
+                 p_max: float | None = None):
+        dt = arm.actuation.period if dt is None else dt
+        slew_rate = arm.actuation.slew_rate if slew_rate is None else slew_rate
         if not (isinstance(dt, (int, float)) and 0 < dt <= MAX_DT):
             raise MjsoftError(f"control period must lie in (0, {MAX_DT:g}] s (each frame may change the pressure "
                               f"by slew rate × period), got {dt}", key="dt")
@@ -150,7 +144,7 @@ class CommandPipeline:
             raise MjsoftError(f"slew rate must be positive, got {slew_rate}", key="slew_rate")
         self.arm = arm
         self.n = arm.n_chambers
-        self.map = resolve_map(arm, pressure_map)
+        self.map = get_map(arm, pressure_map)
         self.q_min, self.q_max = arm.q_min, arm.q_max
         self.p_max = float(arm.pressure_max if p_max is None else min(p_max, arm.pressure_max))
         self.dt = float(dt)

@@ -10,7 +10,6 @@ import pathlib
 import shutil
 import subprocess
 import time
-import tty
 
 import numpy as np
 import pytest
@@ -24,41 +23,9 @@ from mjsoft.errors import MjsoftError
 FIRMWARE = pathlib.Path(__file__).resolve().parents[2] / "firmware"
 
 
-@pytest.fixture(scope="module")
-def sim_board_exe(tmp_path_factory):
-    if shutil.which("cc") is None:
-        pytest.skip("no C compiler")
-    out = tmp_path_factory.mktemp("fw")
-    subprocess.run(["sh", str(FIRMWARE / "build.sh"), "host"], check=True, env=dict(os.environ, OUT_DIR=str(out)),
-                   capture_output=True, timeout=60)
-    return out / "sim_board"
-
-
-@pytest.fixture
-def firmware_port(sim_board_exe):
-    """start(n_channels, p_max) -> the pty path of a running host build of the firmware."""
-    procs, fds = [], []
-
-    def start(n_channels=6, p_max=300000):
-        master, slave = os.openpty()
-        tty.setraw(master)
-        tty.setraw(slave)
-        procs.append(subprocess.Popen([str(sim_board_exe), str(n_channels), str(p_max)], stdin=master,
-                                      stdout=master))
-        fds.extend([master, slave])
-        return os.ttyname(slave)
-
-    yield start
-    for p in procs:
-        p.kill()
-        p.wait(timeout=5)
-    for fd in fds:
-        os.close(fd)
-
-
 def test_firmware_core_runs_the_host_pipeline(firmware_port, arm):
     port = firmware_port()
-    with PneumaticBackend(arm, port, ack_timeout=0.1, boot_timeout=2.0) as rig:
+    with PneumaticBackend(arm, port, ack_timeout=0.08, boot_timeout=2.0) as rig:
         assert rig.identity == P.Identity("mjsoft-host-1.0", 1, 6, 300000.0)
         for _ in range(30):
             r = rig.command(arm.q_max)
@@ -72,7 +39,7 @@ def test_firmware_core_runs_the_host_pipeline(firmware_port, arm):
 @pytest.mark.parametrize("kwargs, words", [({"n_channels": 4}, "4 channels"), ({"p_max": 200000}, "ceiling")])
 def test_firmware_mismatch_is_refused(firmware_port, arm, kwargs, words):
     with pytest.raises(MjsoftError, match=f"refusing to arm.*{words}"):
-        with PneumaticBackend(arm, firmware_port(**kwargs), ack_timeout=0.1, boot_timeout=2.0):
+        with PneumaticBackend(arm, firmware_port(**kwargs), ack_timeout=0.08, boot_timeout=2.0):
             pass
 
 
@@ -88,6 +55,7 @@ def test_firmware_limit_latch_session_and_vent_rules(firmware_port):
         assert P.parse_nak(ask(P.encode(P.ARM, 1))).reason == "NO_SESSION"
         assert ask(P.encode(P.HELLO, 5, 1)).kind == P.ID
         assert P.parse_nak(ask(P.encode(P.SET, 6, *[1000] * 6))).reason == "NOT_ARMED"
+        assert P.parse_ack(ask(P.encode(P.HB, 6))).state == "VENTED"      # a refused frame keeps its seq free
         assert P.parse_nak(ask(P.encode(P.HB, 6))).reason == "SEQ"
         assert P.parse_nak(ask(b"HB 7*0000\n")).reason == "CRC"
         assert P.parse_ack(ask(P.encode(P.ARM, 8))).state == "ARMED"
@@ -101,7 +69,7 @@ def test_firmware_limit_latch_session_and_vent_rules(firmware_port):
 
 
 def test_firmware_watchdog(firmware_port, arm):
-    with PneumaticBackend(arm, firmware_port(), ack_timeout=0.1, boot_timeout=2.0) as rig:
+    with PneumaticBackend(arm, firmware_port(), ack_timeout=0.08, boot_timeout=2.0) as rig:
         rig.command(arm.l_mid)
         time.sleep(0.35)                            # the host goes quiet past 250 ms
         with pytest.raises(DeviceFault, match="WATCHDOG"):

@@ -9,7 +9,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mjsoft.backends import protocol as P
-from mjsoft.backends.pipeline import CommandPipeline, InvalidCommand, LinearMap, guard
+from mjsoft.backends.pipeline import CommandPipeline, InvalidCommand, guard
+from mjsoft.pressure_map import PressureMap
 
 N = 6
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -54,7 +55,7 @@ def test_guard_alone_with_wild_targets(target, prev, max_step):
 @fast
 @given(st.lists(wild, min_size=N, max_size=N))
 def test_calibrated_style_map_with_offsets_is_guarded_too(arm, q):
-    m = LinearMap(np.linspace(1e7, 4e7, N), np.linspace(-2e4, 5e4, N))
+    m = PressureMap("test", np.diag(np.linspace(1e7, 4e7, N)), np.linspace(-2e4, 5e4, N))
     pipe = CommandPipeline(arm, m, slew_rate=1e9)
     try:
         p = pipe(q).p_guarded
@@ -77,7 +78,7 @@ def test_flags_report_what_the_guard_did(arm):
     s = pipe([0.5, -0.5, 0.001, 0, 0, 0])
     assert s.length_clipped.tolist() == [True, True, False, False, False, False]
     assert s.slew[0] and not s.slew[2] and s.p_guarded[0] == 20000
-    big = LinearMap(np.full(N, 1e9), np.zeros(N))
+    big = PressureMap("test", np.diag(np.full(N, 1e9)), np.zeros(N))
     s = CommandPipeline(arm, big, slew_rate=1e12)(arm.q_max)
     assert s.ceiling.all() and np.all(s.p_guarded == arm.pressure_max)
 
@@ -92,7 +93,7 @@ def wire_rig():
     # the board's own over-limit protection is switched off: only the host guard stands between
     board = FakeRegulatorBoard.on_pty(n_channels=N, p_max=arm.pressure_max,
                                       faults=Faults(accept_over_limit=True)).start()
-    rig = PneumaticBackend(arm, board.port, ack_timeout=0.2, boot_timeout=1.0, dt=0.01, slew_rate=3e6)
+    rig = PneumaticBackend(arm, board.port, ack_timeout=0.08, boot_timeout=1.0, dt=0.01, slew_rate=3e6)
     with rig:
         yield board, rig
     board.stop()
