@@ -37,10 +37,10 @@ class SoftArmPhysics(dm_mujoco.Physics):
 
     @classmethod
     def build(cls, arm, scene=None, *, plant: str = "length", links_per_segment: int | None = None,
-              gravity: bool = True, pressure_map: str = "calibrated",
+              gravity: bool = True, pressure_map: str | None = None,
               timestep: float | None = None) -> SoftArmPhysics:
         """Compile the model of ``arm`` in ``scene`` once and wrap it (arguments as :func:`model.build_spec`;
-        ``pressure_map`` is the length -> pressure map in front of the pressure plant)."""
+        ``pressure_map`` is the length -> pressure map in front of the pressure plant, None: the arm's own)."""
         n_links = model_lib.links_or_default(links_per_segment, plant)
         m = model_lib.build_model(arm, scene, links_per_segment=n_links, plant=plant, gravity=gravity,
                                   timestep=timestep)

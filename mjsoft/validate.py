@@ -64,7 +64,7 @@ def _max_bend(arm, q) -> float:
 
 
 def run_validation(arm, plant: str = "length", gravity: bool = False, samples: int = 50, seed: int = 0,
-                   links_per_segment: int | None = None, pressure_map: str = "calibrated", *,
+                   links_per_segment: int | None = None, pressure_map: str | None = None, *,
                    timestep: float | None = None, progress: bool = False, physics=None,
                    keep_shapes: int = 0) -> dict:
     """Compare the plant's steady shapes with the modal kinematics over seeded random commands.
@@ -74,7 +74,7 @@ def run_validation(arm, plant: str = "length", gravity: bool = False, samples: i
         plant: "length" | "pressure" | "kinematic".
         gravity: gravity on or off.  samples: number of random commands.  seed: their seed.
         links_per_segment: PRB links per segment (default: the plant's, :func:`mjsoft.model.links_or_default`).
-        pressure_map: "calibrated" | "paper" (pressure plant only).
+        pressure_map: "calibrated" | "paper" | None for the arm's own (pressure plant only).
         progress: show a tqdm bar.  physics: reuse a built :class:`SoftArmPhysics` (must match).
         keep_shapes: keep rod and kinematic backbones of the first ``keep_shapes`` samples (for plots).
     Returns:
@@ -153,7 +153,7 @@ def run_validation(arm, plant: str = "length", gravity: bool = False, samples: i
                        "body_error_mm": body_mm.tolist()},
     }
     if plant == "pressure":
-        out["pressure_map"] = pressure_map
+        out["pressure_map"] = physics.pressure_map.name
         ok = np.array(reachable)
         out["map_clipped_samples"] = int((~ok).sum())
         if ok.any():

@@ -85,7 +85,7 @@ def model(args) -> int:
         for plant in plants.PLANTS:
             default = links_or_default(None, plant)
             for n in ((default,) if quick else sorted({4, 5, 6, 10, default})):
-                ph = validate.clear_physics(arm, plant, n, False, "calibrated", None)
+                ph = validate.clear_physics(arm, plant, n, False, None, None)
                 sps = _steps_per_second(ph, seconds, rng)
                 rt = sps * ph.model.opt.timestep
                 v = validate.run_validation(arm, plant=plant, gravity=False, samples=samples, seed=1,

@@ -7,6 +7,7 @@ import json
 from mjsoft import plots, validate
 from mjsoft.arm import load_arm
 from mjsoft.cli import argtypes
+from mjsoft.pressure_map import MAPS
 from mjsoft.tasks import PLANTS
 
 
@@ -65,7 +66,7 @@ def register(sub) -> None:
     p.add_argument("--samples", type=argtypes.positive_int, default=50)
     p.add_argument("--seed", type=argtypes.seed, default=0)
     p.add_argument("--links", type=argtypes.links_per_segment, default=None, help="links per segment (at least 2)")
-    p.add_argument("--pressure-map", default="calibrated", choices=("calibrated", "paper"))
+    p.add_argument("--pressure-map", default=None, choices=MAPS, help="default: the arm's actuation.pressure_map")
     p.add_argument("--json", default=None, metavar="FILE")
     p.add_argument("--plot", default=None, metavar="FILE", help="PNG")
     p.set_defaults(func=validate_cmd)
