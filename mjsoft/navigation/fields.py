@@ -196,13 +196,14 @@ def geometric_control(v, r_g, r_ref, K_omega: float) -> tuple:
 
 
 # --- Eq. (18) and Eq. (20): the tip and the active point -------------------------------------------
-def mfi_tip_field(p, v, p_g, r_o, prm) -> tuple:
+def mfi_tip_field(p, v, p_g, r_o, prm, heading: float = 1.0) -> tuple:
     """Eq. (18): the tip's total field F_t and its terms.
 
     Args:
         p: tip position (3,), m (measured).  v: tip velocity (3,), m/s (the integrated state).
         p_g: goal (3,), m.  r_o: tip -> closest obstacle point (3,), m, or None when nothing is sensed.
         prm: :class:`~mjsoft.navigation.params.MFIParams`.
+        heading: scale of K_omega in the heading control (14)-(16) (the policy's follow rule).
     Returns:
         (F_t (3,), terms) with terms a dict of the parts F, F_a, F_gc, F_v, F_pd, l_o and flags.
     """
@@ -232,7 +233,7 @@ def mfi_tip_field(p, v, p_g, r_o, prm) -> tuple:
             F_a = avoidance_field(l_a, n, l_o, f)                            # (10)
     F_o = (F[0] + F_a[0], F[1] + F_a[1], F[2] + F_a[2]) if F is not None else (0.0, 0.0, 0.0)  # (12)
     if dist_g >= prm.r_gl:
-        F_gc = geometric_control(v, r_g, prm.r_ref, prm.K_omega)            # (14)-(16)
+        F_gc = geometric_control(v, r_g, prm.r_ref, heading * prm.K_omega)            # (14)-(16)
         k = -prm.K_v * (speed - prm.v_d)
         F_v = (k * l_a[0], k * l_a[1], k * l_a[2])                           # (17)
         F_t = (F_o[0] + F_gc[0] + F_v[0], F_o[1] + F_gc[1] + F_v[1], F_o[2] + F_gc[2] + F_v[2])

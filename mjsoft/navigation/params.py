@@ -176,8 +176,17 @@ class MFIParams(CommonParams):
     # Sec. IV: the tip's current of Eq. (7) projected into the xy plane "up" (when its z component is
     # positive, the paper's rule), "always" or "never" (Eq. (8) only; Eq. (10) keeps the true current).
     tip_current_xy: str = _choice("up", "always", "never")
+    # Follow rule (not in the paper, docs/navigation.md "Concave traps: the follow rule"): while an obstacle
+    # lies toward the goal (r_o . r_g > 0 inside r_l), K_omega of (14)-(16) is scaled by follow_heading
+    # until the obstacle no longer blocks and either nothing is sensed inside r_b or the tip is
+    # follow_exit closer to the goal than it came while blocked. False: the paper's constant K_omega.
+    follow_rule: bool = _flag(False)
+    follow_heading: float = _positive(0.1, zero=True)   # -
+    follow_exit: float = _positive(0.01, zero=True)     # m
 
     def _check(self) -> None:
+        if self.follow_heading > 1.0:
+            raise MjsoftError(f"must lie in [0, 1], got {self.follow_heading}", key="follow_heading")
         if not self.r_b < self.r_l:
             raise MjsoftError(f"must be below r_l ({self.r_l}) as Eq. (11) requires, got {self.r_b}", key="r_b")
         if self.head_on_sin > 1.0:
