@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from mjsoft.backends.base import Backend, DeviceFault, Report, Telemetry, report_entry
-from mjsoft.backends.pipeline import DEFAULT_DT, DEFAULT_SLEW_RATE, CommandPipeline
+from mjsoft.backends.pipeline import CommandPipeline
 
 
 class SimBackend(Backend):
@@ -31,14 +31,13 @@ class SimBackend(Backend):
     """
 
     def __init__(self, arm, physics=None, *, scene=None, pressure_map: str | None = None,
-                 dt: float = DEFAULT_DT, slew_rate: float = DEFAULT_SLEW_RATE, **build_kwargs):
+                 dt: float | None = None, slew_rate: float | None = None, **build_kwargs):
         self.arm_params = arm
         self.physics = physics
         self.scene = scene
         self.build_kwargs = build_kwargs
-        if pressure_map is None:
-            own = getattr(physics, "pressure_map", None)
-            pressure_map = own if own is not None else "paper"
+        if pressure_map is None:            # the plant's own map, else the arm's
+            pressure_map = getattr(physics, "pressure_map", None)
         self.pipeline = CommandPipeline(arm, pressure_map, dt=dt, slew_rate=slew_rate)
         self.n = arm.n_chambers
         self.state = "CLOSED"

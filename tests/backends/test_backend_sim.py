@@ -38,7 +38,7 @@ def test_sim_and_rig_get_the_same_command_stream(arm, plant, board, rig_on):
     with SimBackend(arm, plant, dt=0.02) as sim:
         for q in cmds:
             sim.command(q)
-    with rig_on(board, dt=0.02) as rig:
+    with rig_on(board, dt=0.02, pressure_map=plant.pressure_map.name) as rig:
         for q in cmds:
             rig.command(q)
     a, b = log_arrays(sim.log()), log_arrays(rig.log())
