@@ -26,7 +26,8 @@ def api_modules() -> list[str]:
 
 @pytest.mark.slow
 def test_pdoc_builds_the_package(tmp_path):
-    pdoc = pytest.importorskip("pdoc")
+    pytest.importorskip("pdoc")
+    import pdoc
     import pdoc.render
 
     pdoc.render.configure(docformat="google", show_source=False)    # the source listings only cost time
