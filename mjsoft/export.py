@@ -36,6 +36,7 @@ from mjsoft._mujoco import mujoco
 from mjsoft.arm import Arm, load_arm
 from mjsoft.config import read_toml
 from mjsoft.errors import MjsoftError
+from mjsoft.physics import SoftArmPhysics
 from mjsoft.scene import Scene
 from mjsoft.tasks import Task, load_task
 
@@ -53,14 +54,14 @@ def resolve(what: str | pathlib.Path | Arm | Task) -> tuple[Arm, Task | None]:
         return what.arm, what
     if isinstance(what, Arm):
         return what, None
-    if resources.resolve(what, resources.models_dir()) is not None and not resources.is_path(what):
-        return load_arm(what), None
     if resources.is_path(what):
         path = pathlib.Path(what)
         if path.is_file() and "arm" in read_toml(path):       # a task names its arm; an arm file has no such key
             task = load_task(path)
             return task.arm, task
-        return load_arm(path), None
+        return load_arm(path), None                           # (or its one-line error)
+    if resources.resolve(what, resources.models_dir()) is not None:
+        return load_arm(what), None
     if resources.resolve(what, resources.tasks_dir()) is not None:
         task = load_task(what)
         return task.arm, task
@@ -114,8 +115,6 @@ def export(what, out_dir: str | pathlib.Path, *, plant: str | None = None,
 def _add_keys(spec, arm, scene, task, plant_cls, n_links, gravity) -> None:
     """Keyframes ``rest`` (and ``start`` for a task): the modal shape of the command, the chamber actuators'
     ctrl for it and their lag states settled on it (what mjsoft's physics starts from)."""
-    from mjsoft.physics import SoftArmPhysics
-
     # The kinematic plant's servos are idle in mjsoft; a plain MuJoCo user gets the length plant's ctrl.
     servo = "pressure" if plant_cls.name == "pressure" else "length"
     physics = SoftArmPhysics.build(arm, scene, plant=servo, links_per_segment=n_links, gravity=gravity)

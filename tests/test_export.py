@@ -9,7 +9,7 @@ from mjsoft.arm import load_arm
 from mjsoft.cli import main
 from mjsoft.model import build_model
 from mjsoft.physics import SoftArmPhysics
-from mjsoft.tasks import load_task
+from mjsoft.tasks import available_tasks, load_task
 
 
 def _random_ctrl(m, arm, plant, rng) -> np.ndarray:
@@ -131,3 +131,24 @@ def test_cli_export_errors_are_one_line(tmp_path, capsys, argv, words):
     assert main([a.format(tmp=tmp_path) for a in argv]) == 2
     err = capsys.readouterr().err
     assert words in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("task_name", available_tasks())
+def test_every_shipped_task_exports_and_steps_without_warnings(tmp_path, task_name):
+    """Menagerie's check: the scene compiles and steps 1 s under random in-range controls, no MuJoCo warning."""
+    m = mujoco.MjModel.from_xml_path(str(export.export(task_name, tmp_path)["scene"]))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("start").id)
+    lo, hi = m.actuator_ctrlrange.T
+    d.ctrl[:] = np.random.default_rng(3).uniform(lo, hi)
+    mujoco.mj_step(m, d, round(1.0 / m.opt.timestep))
+    assert not d.warning.number.any() and np.isfinite(d.qpos).all()
+
+
+def test_task_file_path_and_arm_file_path(tmp_path):
+    from mjsoft import resources
+
+    arm_paths = export.export(resources.models_dir() / "proto2.toml", tmp_path / "a")
+    task_paths = export.export(resources.tasks_dir() / "prototype.toml", tmp_path / "t")
+    assert arm_paths["arm"].name == task_paths["arm"].name == "proto2.xml"
+    assert "obstacle0" in task_paths["scene"].read_text() and "obstacle0" not in arm_paths["scene"].read_text()
