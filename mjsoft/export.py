@@ -45,6 +45,9 @@ SCENE_FILE = "scene.xml"
 # Attributes MuJoCo stores as float32: their shortest text is the shortest float32 text.
 _FLOAT32 = frozenset({"rgba", "rgb1", "rgb2", "specular", "shininess", "reflectance", "emission", "diffuse",
                       "ambient", "texrepeat"})
+# Attributes that hold names: never rewritten, even where a name reads as a number.
+_TEXT = frozenset({"name", "model", "file", "class", "childclass", "material", "texture", "body", "joint", "site",
+                   "tendon", "target"})
 _NUMBER = re.compile(r"[-+]?(\d+\.\d*|\.\d+|\d+)([eE][-+]?\d+)?")
 
 
@@ -117,7 +120,8 @@ def _add_keys(spec, arm, scene, task, plant_cls, n_links, gravity) -> None:
     ctrl for it and their lag states settled on it (what mjsoft's physics starts from)."""
     # The kinematic plant's servos are idle in mjsoft; a plain MuJoCo user gets the length plant's ctrl.
     servo = "pressure" if plant_cls.name == "pressure" else "length"
-    physics = SoftArmPhysics.build(arm, scene, plant=servo, links_per_segment=n_links, gravity=gravity)
+    physics = SoftArmPhysics.build(arm, scene, plant=servo, links_per_segment=n_links, gravity=gravity,
+                                   pressure_map=arm.actuation.pressure_map)
     commands = {"rest": np.zeros(arm.n_action)}
     if task is not None:
         commands["start"] = np.concatenate([task.start_base if arm.planar else [], task.start_q])
@@ -192,7 +196,8 @@ def split(xml: str, arm_file: str, model: str) -> tuple[ET.Element, ET.Element]:
     for root in (robot, world):
         for el in root.iter():
             for key, value in el.attrib.items():
-                el.set(key, shortest(value, float32=key in _FLOAT32))
+                if key not in _TEXT:
+                    el.set(key, shortest(value, float32=key in _FLOAT32))
     return robot, world
 
 
@@ -283,8 +288,8 @@ def _controls(arm: Arm, plant: str) -> list[str]:
             out.append("- The kinematic plant itself has no dynamics: mjsoft writes the modal shape of the "
                        "command into the joints each step. This file carries the model that plant compiles "
                        "(the length plant's servos, at its link count and timestep); MuJoCo steps the servos.")
-    out.append("- The keyframes hold the matching ctrl: with ctrl left at 0 the length servos pull every chamber "
-               "to its lower limit.")
+        out.append("- The keyframes hold the matching ctrl: with ctrl left at 0 the length servos pull every "
+                   "chamber to its lower limit.")
     return out
 
 
