@@ -19,7 +19,7 @@ def register(sub) -> None:
     p = sub.add_parser("export", help="write the arm as standalone MJCF (arm file, scene, README)",
                        description="Write <arm>.xml (the robot), scene.xml (includes it: floor, lights, cameras, "
                        "a task's obstacles and goal) and README.md (parameters and their sources) into --out. "
-                       "plain MuJoCo loads scene.xml: python -m mujoco.viewer --mjcf DIR/scene.xml")
+                       "Plain MuJoCo loads scene.xml: python -m mujoco.viewer --mjcf DIR/scene.xml")
     p.add_argument("what", metavar="ARM|TASK", help="a shipped arm or task name, or an arm or task TOML file")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the three files (created)")
     p.add_argument("--plant", default=None, choices=PLANTS,
