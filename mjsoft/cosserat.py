@@ -1,0 +1,399 @@
+"""Cosserat-rod reference of an arm (PyElastica), independent of the MuJoCo rod.
+
+The whole arm is one PyElastica ``CosseratRod`` (Gazzola et al., R. Soc. open sci. 5:171628, 2018) with
+per-element section properties from the :class:`mjsoft.arm.Arm`:
+
+* **Voided section**: the annulus (D, d) less the 3 × ``chambers_per_actuator`` chamber holes, for
+  E·A, E·I, G·J, the mass and the rotary inertia alike (:func:`section`). The holes sit on a three-fold
+  symmetric pattern at radius r, so the section stays isotropic: I = π/64 (D⁴ − d⁴) − n (π d_c⁴/64 +
+  A_c r²/2). (The MuJoCo rod takes E·I and E·A from the full annulus and the mass from the voided section.)
+* **Shear**: G = E / (2 (1 + ν)), with Cowper's shear coefficient of a hollow circular tube
+  (J. Appl. Mech. 33:335, 1966) for the annulus' ratio m = d/D.
+* **Finite strain** is PyElastica's: the section shrinks as an element stretches (incompressible),
+  so the force is S σ / e and the couple B κ / e³ (Gazzola 2018, Sec. 2).
+* **Clamp at the base**: bending lives on the Voronoi domains between element midpoints, so the first
+  and last elements straddle the base and the tip (half inside, at half density): the Voronoi domains
+  tile exactly [0, L], the base's domain starts at the clamp, and the tip is the last element's midpoint.
+  Without that, a clamped first element puts the clamp half an element out (a first-order error).
+
+Pressure (gravity off): a chamber pressure p on a hole of area A at offset r is, per section of its
+segment, a follower tension p·A and couple p·A·r (the end cap's load together with the chamber's lateral
+wall pressure, which makes the resultant follow the section; end loads alone would add the lever arm of
+the cap force once the segment curls). Such an active stress is equivalent to a rest strain and a rest
+curvature of the segment's elements, solved in closed form for PyElastica's finite-strain law
+(:func:`pressure_rest_strains`). ``thinning=True`` also shrinks the hole with the section (area A/e,
+offset r/√e: uniaxial stretch of an incompressible solid, λ₂ = λ₃ = λ^(-1/2); Ogden, Non-Linear Elastic
+Deformations, 1984, Sec. 7.2), which neglects the chamber's ballooning.
+
+Statics by damped relaxation (uniform velocity damping, critical for the first mode): converged when the
+tip speed stays below ``SPEED_TOL`` × L per second over ``CALM_CHECKS`` checks ``CHECK_EVERY`` apart.
+Every case runs at n and 2n elements per segment; ``convergence_mm`` is the tip difference.
+
+Frames: every result is in the MuJoCo world frame (base at the origin, arm along +z, chamber 1 of every
+segment on +x). The issue's ``hanging`` set-up (arm along +x, gravity along −z) is the same problem
+rotated by −90° about y: gravity along +x with the arm along +z.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from mjsoft.arm import load_arm
+from mjsoft.errors import MjsoftError
+
+G = 9.81                   # m/s^2
+ELEMENTS = 8               # elements per segment to start with (n); doubled until n and 2n agree
+SPEED_TOL = 1.0e-4         # tip speed / L, 1/s
+CALM_CHECKS = 3
+CHECK_EVERY = 0.02         # s
+T_MAX = 20.0               # s of simulated relaxation
+CONVERGED_PCT = 0.05       # % of L: largest tip difference between n and 2n elements per segment
+MODE_CONVERGED_PCT = 0.2   # %: largest first-mode difference between n and 2n
+MAX_DOUBLINGS = 3
+COURANT = 0.2              # dt = COURANT · (shortest element) / sqrt(E/ρ)
+TIP_LOAD_FRACTION = 0.1    # standing_tip_load: lateral tip force = this × the arm's weight
+PRESSURE_FRACTIONS = (0.25, 0.5, 0.75)
+CASES = ("hanging", "standing_tip_load", "pressure", "first_mode")
+
+
+def _elastica():
+    try:
+        import elastica
+    except ImportError as exc:
+        raise MjsoftError("the Cosserat reference needs PyElastica: pip install 'mjsoft[cosserat]'",
+                          key="reference") from exc
+    return elastica
+
+
+def cowper_shear_coefficient(outer: float, inner: float, nu: float) -> float:
+    """Timoshenko shear coefficient of a hollow circular tube (Cowper 1966, Table 1)."""
+    m2 = (inner / outer) ** 2
+    return 6 * (1 + nu) * (1 + m2) ** 2 / ((7 + 6 * nu) * (1 + m2) ** 2 + (20 + 12 * nu) * m2)
+
+
+def section(arm) -> list[dict]:
+    """Voided section of every segment: area A (m²), second moment I (m⁴), shear coefficient."""
+    n_holes = 3 * arm.actuation.chambers_per_actuator
+    out = []
+    for s in arm.segments:
+        a_c = s.chamber_area
+        area = s.wall_area - n_holes * a_c
+        inertia = s.second_moment - n_holes * (math.pi / 64 * s.chamber_diameter**4 + a_c * s.actuator_radius**2 / 2)
+        out.append({"area": area, "I": inertia,
+                    "kappa_shear": cowper_shear_coefficient(s.outer_diameter, s.inner_diameter,
+                                                            arm.material.poisson_ratio)})
+    return out
+
+
+def pressure_rest_strains(EA, EI, force, couple, thinning=False) -> tuple[float, float]:
+    """Rest axial strain σ0 and rest curvature κ0 (per rest length) that make PyElastica's elastic stress
+    (S σ/e, B κ/e³) equal the chamber's active tension ``force`` = p·A and couple ``couple`` = p·A·r.
+
+    ``thinning``: the hole shrinks with the section (p·A/e at r/√e), then σ0 = p·A/EA exactly.
+    """
+    if thinning:
+        sigma0 = force / EA
+        e = 1.0 + sigma0
+        return sigma0, couple * e**1.5 / EI
+    x = force / EA
+    if x >= 1.0:
+        raise MjsoftError(f"chamber force {force:.3g} N reaches the section's E·A {EA:.3g} N: no equilibrium "
+                          "of the finite-strain rod", key="pressure")
+    sigma0 = x / (1.0 - x)
+    return sigma0, couple * (1.0 + sigma0) ** 3 / EI
+
+
+class _Rod:
+    """The arm as one Cosserat rod in a PyElastica simulator (module docstring); loads set at build."""
+
+    def __init__(self, arm, n_per_segment, *, gravity=(0.0, 0.0, 0.0), tip_force=(0.0, 0.0, 0.0),
+                 tip_couple=(0.0, 0.0, 0.0), pressure=None, thinning=False, damping=None):
+        ea = _elastica()
+        mat = arm.material
+        E, rho = mat.young_modulus, mat.density
+        Gm = E / (2.0 * (1.0 + mat.poisson_ratio))
+        secs = section(arm)
+        # Voronoi domains (bending) tile [0, L]; nodes at their centres, plus one node beyond each end.
+        seg_of = np.repeat(np.arange(arm.n_segments), n_per_segment)
+        lv = np.array([arm.segments[i].length / n_per_segment for i in seg_of])
+        bounds = np.concatenate([[0.0], np.cumsum(lv)])
+        centres = 0.5 * (bounds[1:] + bounds[:-1])
+        s_nodes = np.concatenate([[-lv[0] / 2], centres, [bounds[-1] + lv[-1] / 2]])
+        n_el = len(s_nodes) - 1
+        pos = np.zeros((3, n_el + 1))
+        pos[2] = s_nodes
+        le = np.diff(s_nodes)
+        # Element j covers half of domain j-1 and half of domain j (the end elements one half only).
+        half = np.zeros((n_el, 2))                        # physical lengths inside the element: left, right
+        half[1:, 0] = lv / 2
+        half[:-1, 1] = lv / 2
+        sec_l = np.array([secs[i]["area"] for i in seg_of])
+        inertia = np.array([secs[i]["I"] for i in seg_of])
+        ks = np.array([secs[i]["kappa_shear"] for i in seg_of])
+        pad = lambda a: (np.concatenate([[a[0]], a]), np.concatenate([a, [a[-1]]]))  # noqa: E731
+        (aL, aR), (iL, iR), (kL, kR) = pad(sec_l), pad(inertia), pad(ks)
+        phys = half.sum(axis=1)
+        A_el = (aL * half[:, 0] + aR * half[:, 1]) / phys
+        I_el = (iL * half[:, 0] + iR * half[:, 1]) / phys
+        k_el = (kL * half[:, 0] + kR * half[:, 1]) / phys
+        mass_el = rho * (aL * half[:, 0] + aR * half[:, 1])
+        density_el = mass_el / (A_el * le)
+        rod = ea.CosseratRod.straight_rod(
+            n_el, np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), float(s_nodes[-1] - s_nodes[0]),
+            np.sqrt(A_el / np.pi), density_el, youngs_modulus=E, shear_modulus=Gm, position=pos)
+        for k in range(n_el):
+            rod.shear_matrix[:, :, k] = np.diag([k_el[k] * Gm * A_el[k], k_el[k] * Gm * A_el[k], E * A_el[k]])
+            J = np.diag([I_el[k], I_el[k], 2 * I_el[k]]) * density_el[k] * le[k]
+            rod.mass_second_moment_of_inertia[:, :, k] = J
+            rod.inv_mass_second_moment_of_inertia[:, :, k] = np.linalg.inv(J)
+        # Voronoi point k (node k+1) is domain k: its compliance is lv/B whatever PyElastica's Voronoi length.
+        vor = rod.rest_voronoi_lengths
+        for k in range(n_el - 1):
+            scale = vor[k] / lv[k]
+            rod.bend_matrix[:, :, k] = np.diag([E * inertia[k], E * inertia[k], Gm * 2 * inertia[k]]) * scale
+        if pressure is not None:
+            self._pressurise(arm, rod, np.asarray(pressure, float), seg_of, lv, half, phys, E, secs, thinning)
+        self.rod, self.lv, self.length = rod, lv, float(bounds[-1])
+        self.dt = COURANT * le.min() / math.sqrt(E / rho)
+        rate = 2.0 * self.first_mode_estimate(arm) if damping is None else damping
+        # Loads and damping read this dict at every step (free_vibration releases the rod through it).
+        self.state = {"gravity": np.asarray(gravity, float), "tip_force": np.asarray(tip_force, float),
+                      "tip_couple": np.asarray(tip_couple, float), "damping": math.exp(-rate * self.dt)}
+        Loads, Damper = _classes(ea)
+
+        class Sim(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
+            pass
+
+        sim = Sim()
+        sim.append(rod)
+        sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
+        sim.add_forcing_to(rod).using(Loads, state=self.state)
+        sim.dampen(rod).using(Damper, state=self.state)
+        sim.finalize()
+        self.sim, self.stepper, self.time = sim, ea.PositionVerlet(), np.float64(0.0)
+
+    @staticmethod
+    def _pressurise(arm, rod, p, seg_of, lv, half, phys, E, secs, thinning):
+        """Rest strains of every segment's elements from its three channel pressures (module docstring)."""
+        psi = np.deg2rad([0.0, 120.0, 240.0])
+        sig = np.zeros(arm.n_segments)
+        kap = np.zeros((arm.n_segments, 2))
+        for i, (seg, a) in enumerate(zip(arm.segments, arm.actuator_area)):
+            pi = p[3 * i:3 * i + 3]
+            force = float(pi.sum() * a)
+            # Couple of the chamber forces about the axis: r ψ̂ × F d3 = F r (sin ψ d1 − cos ψ d2).
+            c1 = float((pi * np.sin(psi)).sum() * a * seg.actuator_radius)
+            c2 = float(-(pi * np.cos(psi)).sum() * a * seg.actuator_radius)
+            couple = math.hypot(c1, c2)
+            EA, EI = E * secs[i]["area"], E * secs[i]["I"]
+            sig[i], k0 = pressure_rest_strains(EA, EI, force, couple, thinning)
+            # Elastica's kappa is the rotation d_k -> d_{k+1}: along the couple (a long chamber on +x turns
+            # d3 towards -x).
+            kap[i] = (c1 * k0 / couple, c2 * k0 / couple) if couple > 0 else (0.0, 0.0)
+        left = np.concatenate([[sig[seg_of[0]]], sig[seg_of]])
+        right = np.concatenate([sig[seg_of], [sig[seg_of[-1]]]])
+        rod.rest_sigma[2] = (left * half[:, 0] + right * half[:, 1]) / phys
+        vor = rod.rest_voronoi_lengths
+        for k in range(len(lv)):
+            rod.rest_kappa[0:2, k] = kap[seg_of[k]] * lv[k] / vor[k]
+
+    @staticmethod
+    def first_mode_estimate(arm) -> float:
+        """ω1 of a uniform clamped beam with the arm's mean voided section, rad/s (damping choice only)."""
+        secs = section(arm)
+        EI = arm.material.young_modulus * np.mean([s["I"] for s in secs])
+        mu = arm.material.density * np.mean([s["area"] for s in secs])
+        return 1.875**2 * math.sqrt(EI / (mu * arm.total_length**4))
+
+    def tip(self) -> np.ndarray:
+        x = self.rod.position_collection
+        return 0.5 * (x[:, -1] + x[:, -2])
+
+    def tip_speed(self) -> float:
+        v = self.rod.velocity_collection
+        return float(np.linalg.norm(0.5 * (v[:, -1] + v[:, -2])))
+
+    def run(self, seconds: float) -> None:
+        steps = max(1, round(seconds / self.dt))
+        for _ in range(steps):
+            self.time = self.stepper.step(self.sim, self.time, self.dt)
+        if not np.all(np.isfinite(self.rod.position_collection)):
+            raise MjsoftError("the Cosserat rod diverged (non-finite state)", key="reference")
+
+    def relax(self, t_max: float = T_MAX) -> tuple[bool, float]:
+        """Damped relaxation to rest (module docstring). Returns (converged, simulated time, s)."""
+        calm, t0 = 0, self.time
+        while self.time - t0 < t_max:
+            self.run(CHECK_EVERY)
+            calm = calm + 1 if self.tip_speed() < SPEED_TOL * self.length else 0
+            if calm >= CALM_CHECKS:
+                return True, float(self.time - t0)
+        return False, float(self.time - t0)
+
+
+_CLASSES: dict = {}
+
+
+def _classes(ea):
+    """PyElastica forcing and damping of the reference, created once elastica is imported."""
+    if _CLASSES:
+        return _CLASSES["loads"], _CLASSES["damper"]
+
+    class Loads(ea.NoForces):
+        """Gravity on every node, a dead tip force (half on each node of the tip element) and a follower
+        tip couple (material frame of the tip element)."""
+
+        def __init__(self, state):
+            super().__init__()
+            self.state = state
+
+        def apply_forces(self, system, time=0.0):
+            system.external_forces += np.outer(self.state["gravity"], system.mass)
+            system.external_forces[:, -2:] += 0.5 * self.state["tip_force"][:, None]
+
+        def apply_torques(self, system, time=0.0):
+            system.external_torques[:, -1] += self.state["tip_couple"]
+
+    class Damper(ea.DamperBase):
+        """Uniform exponential velocity damping, factor state["damping"] per step (1: none)."""
+
+        def __init__(self, state, **kwargs):
+            super().__init__(**kwargs)
+            self.state = state
+
+        def dampen_rates(self, system, time):
+            f = self.state["damping"]
+            if f != 1.0:
+                system.velocity_collection *= f
+                system.omega_collection *= f
+
+    _CLASSES.update(loads=Loads, damper=Damper)
+    return Loads, Damper
+
+
+def static_tip(arm, n_per_segment: int = ELEMENTS, **loads) -> tuple[np.ndarray, dict]:
+    """Relaxed tip position (m, (3,)) of the clamped arm under ``loads`` (keywords of the rod: gravity,
+    tip_force, tip_couple, pressure (3N,) Pa, thinning), and run facts."""
+    t0 = time.perf_counter()
+    rod = _Rod(load_arm(arm), n_per_segment, **loads)
+    ok, t = rod.relax()
+    return rod.tip(), {"converged": ok, "relax_time_s": t, "wall_s": time.perf_counter() - t0,
+                       "elements": rod.rod.n_elems, "dt": rod.dt}
+
+
+def free_vibration(arm, n_per_segment: int = ELEMENTS, periods: int = 6) -> tuple[float, dict]:
+    """First bending frequency (Hz) of the clamped arm, gravity off: a small lateral tip force is relaxed,
+    then released without damping; the frequency is from the upward zero crossings of the tip's x."""
+    t0 = time.perf_counter()
+    arm = load_arm(arm)
+    w1 = _Rod.first_mode_estimate(arm)
+    secs = section(arm)
+    force = 0.01 * arm.material.young_modulus * secs[-1]["I"] / arm.total_length**2
+    rod = _Rod(arm, n_per_segment, tip_force=(force, 0.0, 0.0))
+    rod.relax()
+    rod.state["tip_force"] = np.zeros(3)
+    rod.state["damping"] = 1.0
+    samples, times = [], []
+    step = 2 * math.pi / w1 / 200
+    t_end = rod.time + periods * 2 * math.pi / w1 * 1.3
+    while rod.time < t_end:
+        rod.run(step)
+        samples.append(rod.tip()[0])
+        times.append(float(rod.time))
+    hz = zero_crossing_frequency(np.array(times), np.array(samples))
+    return hz, {"wall_s": time.perf_counter() - t0, "elements": rod.rod.n_elems, "dt": rod.dt}
+
+
+def zero_crossing_frequency(t, x) -> float:
+    """Mean frequency (Hz) of x(t) from its first to its last upward zero crossing (linear interpolation)."""
+    x = x - x.mean()
+    up = np.nonzero((x[:-1] < 0) & (x[1:] >= 0))[0]
+    if len(up) < 2:
+        return float("nan")
+    tc = t[up] - x[up] * (t[up + 1] - t[up]) / (x[up + 1] - x[up])
+    return float((len(tc) - 1) / (tc[-1] - tc[0]))
+
+
+def _converged(run, tol, n0):
+    """Run ``run(n)`` at n0, 2 n0, ... until two successive results differ by less than ``tol`` (the
+    difference as ``run`` measures it). Returns (finer result, facts of the check)."""
+    n, prev = n0, run(n0)
+    for _ in range(MAX_DOUBLINGS):
+        cur = run(2 * n)
+        diff = cur["diff"](prev)
+        if diff < tol:
+            break
+        n, prev = 2 * n, cur
+    return cur, {"elements_per_segment": 2 * n, "checked_against": n, "difference": diff, "ok": bool(diff < tol)}
+
+
+def pressure_vector(arm, level: float, chamber: int = 1) -> np.ndarray:
+    """Channel pressures (3N,): ``level`` (Pa) on chamber ``chamber`` of every segment, zero elsewhere."""
+    p = np.zeros(arm.n_chambers)
+    p[chamber - 1::3] = level
+    return p
+
+
+def case_loads(arm, case: str, fraction: float = 0.5, chamber: int = 1, thinning: bool = False) -> dict:
+    """The loads of a static case, in the MuJoCo world frame (module docstring)."""
+    if case == "hanging":
+        return {"gravity": (G, 0.0, 0.0)}
+    if case == "standing_tip_load":
+        return {"gravity": (0.0, 0.0, -G), "tip_force": (TIP_LOAD_FRACTION * arm_weight(arm), 0.0, 0.0)}
+    if case == "pressure":
+        return {"pressure": pressure_vector(arm, fraction * arm.pressure_max, chamber), "thinning": thinning}
+    raise MjsoftError(f"must be one of {', '.join(CASES)}; got {case!r}", key="case")
+
+
+def arm_weight(arm) -> float:
+    """Weight of the voided tube, N."""
+    return G * arm.material.density * sum(s["area"] * seg.length for s, seg in zip(section(arm), arm.segments))
+
+
+def reference(arm, case: str, *, n_per_segment: int = ELEMENTS, **kw) -> dict:
+    """The Cosserat reference of one case (``hanging``, ``standing_tip_load``, ``pressure`` (``fraction`` of
+    ``pressure_max``, ``chamber``, ``thinning``), ``first_mode``), converged by doubling the elements.
+
+    Returns:
+        ``reference_tip_m`` [x, y, z] (statics) or ``reference_hz`` (first_mode), the loads, the
+        convergence check (``convergence_mm`` / ``convergence_pct``, the elements) and ``wall_s``.
+    """
+    arm = load_arm(arm)
+    L = arm.total_length
+    t0 = time.perf_counter()
+    if case == "first_mode":
+        def run(n):
+            hz, info = free_vibration(arm, n)
+            return {"hz": hz, **info, "diff": lambda o, hz=hz: abs(hz - o["hz"]) / hz * 100.0}
+
+        res, chk = _converged(run, MODE_CONVERGED_PCT, n_per_segment)
+        return {"case": case, "reference_hz": res["hz"], "reference_damping_ratio": None,
+                "convergence_pct": chk["difference"], "converged": chk["ok"],
+                "elements_per_segment": chk["elements_per_segment"], "wall_s": time.perf_counter() - t0,
+                "wall_s_finest": res["wall_s"]}
+    loads = case_loads(arm, case, **kw)
+
+    def run(n):
+        tip, info = static_tip(arm, n, **loads)
+        return {"tip": tip, **info, "diff": lambda o, tip=tip: float(np.linalg.norm(tip - o["tip"])) / L * 100.0}
+
+    res, chk = _converged(run, CONVERGED_PCT, n_per_segment)
+    out = {"case": case, "reference_tip_m": res["tip"].tolist(),
+           "convergence_mm": chk["difference"] * L * 10.0, "convergence_pct": chk["difference"],
+           "converged": chk["ok"] and res["converged"], "elements_per_segment": chk["elements_per_segment"],
+           "wall_s": time.perf_counter() - t0, "wall_s_finest": res["wall_s"]}
+    out["loads"] = {k: (np.asarray(v).tolist() if not isinstance(v, bool) else v) for k, v in loads.items()}
+    if case == "pressure":
+        out["fraction"] = kw.get("fraction", 0.5)
+        out["pressure_pa"] = out["fraction"] * arm.pressure_max
+    return out
+
+
+def reference_all(arm, fractions=PRESSURE_FRACTIONS, **kw) -> list[dict]:
+    """Every case of one arm (pressure at each of ``fractions`` of ``pressure_max``)."""
+    out = [reference(arm, "hanging"), reference(arm, "standing_tip_load")]
+    out += [reference(arm, "pressure", fraction=f, **kw) for f in fractions]
+    return out + [reference(arm, "first_mode")]
