@@ -144,8 +144,12 @@ class _Rod:
         rod = ea.CosseratRod.straight_rod(
             n_el, np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), float(s_nodes[-1] - s_nodes[0]),
             np.sqrt(A_el / np.pi), density_el, youngs_modulus=E, shear_modulus=Gm, position=pos)
+        # The clamped node sits half an element inside the base: element 0's physical half carries its stretch
+        # and shear (the tip element needs no such factor: the tip is its midpoint).
+        stiff = np.ones(n_el)
+        stiff[0] = le[0] / phys[0]
         for k in range(n_el):
-            rod.shear_matrix[:, :, k] = np.diag([k_el[k] * Gm * A_el[k], k_el[k] * Gm * A_el[k], E * A_el[k]])
+            rod.shear_matrix[:, :, k] = np.diag([k_el[k] * Gm, k_el[k] * Gm, E]) * A_el[k] * stiff[k]
             J = np.diag([I_el[k], I_el[k], 2 * I_el[k]]) * density_el[k] * le[k]
             rod.mass_second_moment_of_inertia[:, :, k] = J
             rod.inv_mass_second_moment_of_inertia[:, :, k] = np.linalg.inv(J)
@@ -196,6 +200,7 @@ class _Rod:
         left = np.concatenate([[sig[seg_of[0]]], sig[seg_of]])
         right = np.concatenate([sig[seg_of], [sig[seg_of[-1]]]])
         rod.rest_sigma[2] = (left * half[:, 0] + right * half[:, 1]) / phys
+        rod.rest_sigma[2, 0] *= phys[0] / rod.rest_lengths[0]      # element 0: only its physical half stretches
         vor = rod.rest_voronoi_lengths
         for k in range(len(lv)):
             rod.rest_kappa[0:2, k] = kap[seg_of[k]] * lv[k] / vor[k]
@@ -243,8 +248,9 @@ def _classes(ea):
         return _CLASSES["loads"], _CLASSES["damper"]
 
     class Loads(ea.NoForces):
-        """Gravity on every node, a dead tip force (half on each node of the tip element) and a follower
-        tip couple (material frame of the tip element)."""
+        """Gravity on every node, a dead tip force and a follower tip couple (material frame of the tip
+        element). The tip is the tip element's midpoint: the force acts on the last node, less its moment
+        about the midpoint, so the physical half of the tip element carries it and the outer half does not."""
 
         def __init__(self, state):
             super().__init__()
@@ -252,10 +258,12 @@ def _classes(ea):
 
         def apply_forces(self, system, time=0.0):
             system.external_forces += np.outer(self.state["gravity"], system.mass)
-            system.external_forces[:, -2:] += 0.5 * self.state["tip_force"][:, None]
+            system.external_forces[:, -1] += self.state["tip_force"]
 
         def apply_torques(self, system, time=0.0):
-            system.external_torques[:, -1] += self.state["tip_couple"]
+            x = system.position_collection
+            lever = np.cross(0.5 * (x[:, -1] - x[:, -2]), self.state["tip_force"])
+            system.external_torques[:, -1] += self.state["tip_couple"] - system.director_collection[:, :, -1] @ lever
 
     class Damper(ea.DamperBase):
         """Uniform exponential velocity damping, factor state["damping"] per step (1: none)."""
