@@ -16,18 +16,14 @@ per-element section properties from the :class:`mjsoft.arm.Arm`:
   tile exactly [0, L], the base's domain starts at the clamp, and the tip is the last element's midpoint.
   Without that, a clamped first element puts the clamp half an element out (a first-order error).
 
-Pressure (gravity off): a chamber pressure p on a hole of area A at offset r is, per section of its
-segment, a follower tension p·A and couple p·A·r (the end cap's load together with the chamber's lateral
-wall pressure, which makes the resultant follow the section; end loads alone would add the lever arm of
-the cap force once the segment curls). Such an active stress is equivalent to a rest strain and a rest
-curvature of the segment's elements, solved in closed form for PyElastica's finite-strain law
-(:func:`pressure_rest_strains`). ``thinning=True`` also shrinks the hole with the section (area A/e,
-offset r/√e: uniaxial stretch of an incompressible solid, λ₂ = λ₃ = λ^(-1/2); Ogden, Non-Linear Elastic
-Deformations, 1984, Sec. 7.2), which neglects the chamber's ballooning.
+Pressure: a chamber pressure p on holes of area A at offset r is, at every section of its segment, a
+follower tension p·A and couple p·A·r (the end cap's load plus the chamber's side-wall pressure), i.e. a
+rest strain and rest curvature of the segment's elements (:func:`pressure_rest_strains`; docs/cosserat.md
+gives the model, its ``thinning`` variant and its sources).
 
-Statics by damped relaxation (uniform velocity damping, critical for the first mode): converged when the
-tip speed stays below ``SPEED_TOL`` × L per second over ``CALM_CHECKS`` checks ``CHECK_EVERY`` apart.
-Every case runs at n and 2n elements per segment; ``convergence_mm`` is the tip difference.
+Statics by damped relaxation (uniform velocity damping 2 ω1): converged when the tip speed stays below
+``SPEED_TOL`` × L per second over ``CALM_CHECKS`` checks ``CHECK_EVERY`` apart. Elements per segment
+double from n until n and 2n agree within ``CONVERGED_PCT`` of L (``convergence_mm`` is the difference).
 
 Frames: every result is in the MuJoCo world frame (base at the origin, arm along +z, chamber 1 of every
 segment on +x). The issue's ``hanging`` set-up (arm along +x, gravity along −z) is the same problem
@@ -53,7 +49,7 @@ T_MAX = 20.0               # s of simulated relaxation
 CONVERGED_PCT = 0.05       # % of L: largest tip difference between n and 2n elements per segment
 MODE_CONVERGED_PCT = 0.2   # %: largest first-mode difference between n and 2n
 MAX_DOUBLINGS = 3
-COURANT = 0.2              # dt = COURANT · (shortest element) / sqrt(E/ρ)
+COURANT = 0.2              # dt = COURANT · min(element, 2 r_gyration) / sqrt(E/ρ)
 TIP_LOAD_FRACTION = 0.1    # standing_tip_load: lateral tip force = this × the arm's weight
 PRESSURE_FRACTIONS = (0.25, 0.5, 0.75)
 CASES = ("hanging", "standing_tip_load", "pressure", "first_mode")
@@ -120,27 +116,22 @@ class _Rod:
         seg_of = np.repeat(np.arange(arm.n_segments), n_per_segment)
         lv = np.array([arm.segments[i].length / n_per_segment for i in seg_of])
         bounds = np.concatenate([[0.0], np.cumsum(lv)])
-        centres = 0.5 * (bounds[1:] + bounds[:-1])
-        s_nodes = np.concatenate([[-lv[0] / 2], centres, [bounds[-1] + lv[-1] / 2]])
+        s_nodes = np.concatenate([[-lv[0] / 2], 0.5 * (bounds[1:] + bounds[:-1]), [bounds[-1] + lv[-1] / 2]])
         n_el = len(s_nodes) - 1
-        pos = np.zeros((3, n_el + 1))
-        pos[2] = s_nodes
+        pos = np.outer([0.0, 0.0, 1.0], s_nodes)
         le = np.diff(s_nodes)
         # Element j covers half of domain j-1 and half of domain j (the end elements one half only).
         half = np.zeros((n_el, 2))                        # physical lengths inside the element: left, right
         half[1:, 0] = lv / 2
         half[:-1, 1] = lv / 2
-        sec_l = np.array([secs[i]["area"] for i in seg_of])
-        inertia = np.array([secs[i]["I"] for i in seg_of])
-        ks = np.array([secs[i]["kappa_shear"] for i in seg_of])
-        pad = lambda a: (np.concatenate([[a[0]], a]), np.concatenate([a, [a[-1]]]))  # noqa: E731
-        (aL, aR), (iL, iR), (kL, kR) = pad(sec_l), pad(inertia), pad(ks)
         phys = half.sum(axis=1)
-        A_el = (aL * half[:, 0] + aR * half[:, 1]) / phys
-        I_el = (iL * half[:, 0] + iR * half[:, 1]) / phys
-        k_el = (kL * half[:, 0] + kR * half[:, 1]) / phys
-        mass_el = rho * (aL * half[:, 0] + aR * half[:, 1])
-        density_el = mass_el / (A_el * le)
+
+        def per_element(key):        # per-domain value -> element mean over its physical halves
+            a = np.array([secs[i][key] for i in seg_of])
+            return a, (np.concatenate([[a[0]], a]) * half[:, 0] + np.concatenate([a, [a[-1]]]) * half[:, 1]) / phys
+
+        (sec_l, A_el), (inertia, I_el), (_, k_el) = (per_element(k) for k in ("area", "I", "kappa_shear"))
+        density_el = rho * phys / le
         rod = ea.CosseratRod.straight_rod(
             n_el, np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), float(s_nodes[-1] - s_nodes[0]),
             np.sqrt(A_el / np.pi), density_el, youngs_modulus=E, shear_modulus=Gm, position=pos)
@@ -156,13 +147,13 @@ class _Rod:
         # Voronoi point k (node k+1) is domain k: its compliance is lv/B whatever PyElastica's Voronoi length.
         vor = rod.rest_voronoi_lengths
         for k in range(n_el - 1):
-            scale = vor[k] / lv[k]
-            rod.bend_matrix[:, :, k] = np.diag([E * inertia[k], E * inertia[k], Gm * 2 * inertia[k]]) * scale
+            rod.bend_matrix[:, :, k] = np.diag([E, E, 2 * Gm]) * inertia[k] * vor[k] / lv[k]
         if pressure is not None:
             self._pressurise(arm, rod, np.asarray(pressure, float), seg_of, lv, half, phys, E, secs, thinning)
-        self.rod, self.lv, self.length = rod, lv, float(bounds[-1])
-        self.dt = COURANT * le.min() / math.sqrt(E / rho)
-        rate = 2.0 * self.first_mode_estimate(arm) if damping is None else damping
+        self.rod, self.length = rod, float(bounds[-1])
+        # Courant limit of the axial waves (element length) and of the shear-rotation mode (radius of gyration).
+        self.dt = COURANT * min(le.min(), 2.0 * math.sqrt(inertia.min() / sec_l.max())) / math.sqrt(E / rho)
+        rate = 2.0 * first_mode_estimate(arm) if damping is None else damping
         # Loads and damping read this dict at every step (free_vibration releases the rod through it).
         self.state = {"gravity": np.asarray(gravity, float), "tip_force": np.asarray(tip_force, float),
                       "tip_couple": np.asarray(tip_couple, float), "damping": math.exp(-rate * self.dt)}
@@ -205,25 +196,14 @@ class _Rod:
         for k in range(len(lv)):
             rod.rest_kappa[0:2, k] = kap[seg_of[k]] * lv[k] / vor[k]
 
-    @staticmethod
-    def first_mode_estimate(arm) -> float:
-        """ω1 of a uniform clamped beam with the arm's mean voided section, rad/s (damping choice only)."""
-        secs = section(arm)
-        EI = arm.material.young_modulus * np.mean([s["I"] for s in secs])
-        mu = arm.material.density * np.mean([s["area"] for s in secs])
-        return 1.875**2 * math.sqrt(EI / (mu * arm.total_length**4))
-
     def tip(self) -> np.ndarray:
-        x = self.rod.position_collection
-        return 0.5 * (x[:, -1] + x[:, -2])
+        return self.rod.position_collection[:, -2:].mean(axis=1)
 
     def tip_speed(self) -> float:
-        v = self.rod.velocity_collection
-        return float(np.linalg.norm(0.5 * (v[:, -1] + v[:, -2])))
+        return float(np.linalg.norm(self.rod.velocity_collection[:, -2:].mean(axis=1)))
 
     def run(self, seconds: float) -> None:
-        steps = max(1, round(seconds / self.dt))
-        for _ in range(steps):
+        for _ in range(max(1, round(seconds / self.dt))):
             self.time = self.stepper.step(self.sim, self.time, self.dt)
         if not np.all(np.isfinite(self.rod.position_collection)):
             raise MjsoftError("the Cosserat rod diverged (non-finite state)", key="reference")
@@ -292,15 +272,26 @@ def static_tip(arm, n_per_segment: int = ELEMENTS, **loads) -> tuple[np.ndarray,
                        "elements": rod.rod.n_elems, "dt": rod.dt}
 
 
+def first_mode_estimate(arm) -> float:
+    """ω1 of a uniform clamped beam with the arm's mean voided section, rad/s (damping and sampling only)."""
+    secs = section(arm)
+    EI = arm.material.young_modulus * np.mean([s["I"] for s in secs])
+    mu = arm.material.density * np.mean([s["area"] for s in secs])
+    return 1.875**2 * math.sqrt(EI / (mu * arm.total_length**4))
+
+
+def release_force(arm) -> float:
+    """Lateral tip force (N) that deflects the arm before a free vibration: 0.01 EI/L², a small amplitude."""
+    return 0.01 * arm.material.young_modulus * section(arm)[-1]["I"] / arm.total_length**2
+
+
 def free_vibration(arm, n_per_segment: int = ELEMENTS, periods: int = 6) -> tuple[float, dict]:
     """First bending frequency (Hz) of the clamped arm, gravity off: a small lateral tip force is relaxed,
     then released without damping; the frequency is from the upward zero crossings of the tip's x."""
     t0 = time.perf_counter()
     arm = load_arm(arm)
-    w1 = _Rod.first_mode_estimate(arm)
-    secs = section(arm)
-    force = 0.01 * arm.material.young_modulus * secs[-1]["I"] / arm.total_length**2
-    rod = _Rod(arm, n_per_segment, tip_force=(force, 0.0, 0.0))
+    w1 = first_mode_estimate(arm)
+    rod = _Rod(arm, n_per_segment, tip_force=(release_force(arm), 0.0, 0.0))
     rod.relax()
     rod.state["tip_force"] = np.zeros(3)
     rod.state["damping"] = 1.0
@@ -312,7 +303,7 @@ def free_vibration(arm, n_per_segment: int = ELEMENTS, periods: int = 6) -> tupl
         samples.append(rod.tip()[0])
         times.append(float(rod.time))
     hz = zero_crossing_frequency(np.array(times), np.array(samples))
-    return hz, {"wall_s": time.perf_counter() - t0, "elements": rod.rod.n_elems, "dt": rod.dt}
+    return hz, {"wall_s": time.perf_counter() - t0, "elements": rod.rod.n_elems}
 
 
 def zero_crossing_frequency(t, x) -> float:
@@ -326,16 +317,15 @@ def zero_crossing_frequency(t, x) -> float:
 
 
 def _converged(run, tol, n0):
-    """Run ``run(n)`` at n0, 2 n0, ... until two successive results differ by less than ``tol`` (the
-    difference as ``run`` measures it). Returns (finer result, facts of the check)."""
+    """Run ``run(n)`` at n0, 2 n0, ... until two successive results differ by less than ``tol`` (as
+    ``run`` measures it). Returns (the finer result, the check)."""
     n, prev = n0, run(n0)
     for _ in range(MAX_DOUBLINGS):
         cur = run(2 * n)
-        diff = cur["diff"](prev)
+        diff, n, prev = cur["diff"](prev), 2 * n, cur
         if diff < tol:
             break
-        n, prev = 2 * n, cur
-    return cur, {"elements_per_segment": 2 * n, "checked_against": n, "difference": diff, "ok": bool(diff < tol)}
+    return cur, {"elements_per_segment": n, "difference": diff, "ok": bool(diff < tol)}
 
 
 def pressure_vector(arm, level: float, chamber: int = 1) -> np.ndarray:
@@ -345,14 +335,17 @@ def pressure_vector(arm, level: float, chamber: int = 1) -> np.ndarray:
     return p
 
 
-def case_loads(arm, case: str, fraction: float = 0.5, chamber: int = 1, thinning: bool = False) -> dict:
-    """The loads of a static case, in the MuJoCo world frame (module docstring)."""
+def case_loads(arm, case: str, fraction: float = 0.5, chamber: int = 1, thinning: bool = False,
+               ceiling: float | None = None) -> dict:
+    """The loads of a static case, in the MuJoCo world frame (module docstring); the pressure case puts
+    ``fraction`` × ``ceiling`` (default ``arm.pressure_max``) on chamber ``chamber`` of every segment."""
     if case == "hanging":
         return {"gravity": (G, 0.0, 0.0)}
     if case == "standing_tip_load":
         return {"gravity": (0.0, 0.0, -G), "tip_force": (TIP_LOAD_FRACTION * arm_weight(arm), 0.0, 0.0)}
     if case == "pressure":
-        return {"pressure": pressure_vector(arm, fraction * arm.pressure_max, chamber), "thinning": thinning}
+        ceiling = arm.pressure_max if ceiling is None else ceiling
+        return {"pressure": pressure_vector(arm, fraction * ceiling, chamber), "thinning": thinning}
     raise MjsoftError(f"must be one of {', '.join(CASES)}; got {case!r}", key="case")
 
 
@@ -389,14 +382,13 @@ def reference(arm, case: str, *, n_per_segment: int = ELEMENTS, **kw) -> dict:
         return {"tip": tip, **info, "diff": lambda o, tip=tip: float(np.linalg.norm(tip - o["tip"])) / L * 100.0}
 
     res, chk = _converged(run, CONVERGED_PCT, n_per_segment)
-    out = {"case": case, "reference_tip_m": res["tip"].tolist(),
-           "convergence_mm": chk["difference"] * L * 10.0, "convergence_pct": chk["difference"],
-           "converged": chk["ok"] and res["converged"], "elements_per_segment": chk["elements_per_segment"],
-           "wall_s": time.perf_counter() - t0, "wall_s_finest": res["wall_s"]}
-    out["loads"] = {k: (np.asarray(v).tolist() if not isinstance(v, bool) else v) for k, v in loads.items()}
+    out = {"case": case, "reference_tip_m": res["tip"].tolist(), "convergence_mm": chk["difference"] * L * 10.0,
+           "convergence_pct": chk["difference"], "converged": chk["ok"] and res["converged"],
+           "elements_per_segment": chk["elements_per_segment"], "wall_s": time.perf_counter() - t0,
+           "wall_s_finest": res["wall_s"],
+           "loads": {k: (v if isinstance(v, bool) else np.asarray(v).tolist()) for k, v in loads.items()}}
     if case == "pressure":
-        out["fraction"] = kw.get("fraction", 0.5)
-        out["pressure_pa"] = out["fraction"] * arm.pressure_max
+        out.update(fraction=kw.get("fraction", 0.5), pressure_pa=float(loads["pressure"].max()))
     return out
 
 

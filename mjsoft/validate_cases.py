@@ -71,14 +71,15 @@ def _hold_tip_force(ph, force, t_max=8.0):
     return False
 
 
-def mujoco_tip(arm, case: str, *, links_per_segment=None, fraction=0.5, chamber=1) -> tuple[np.ndarray, dict]:
+def mujoco_tip(arm, case: str, *, links_per_segment=None, fraction=0.5, chamber=1,
+               ceiling=None) -> tuple[np.ndarray, dict]:
     """Steady tip (m, (3,)) of the MuJoCo rod in a static case, and run facts."""
     from mjsoft.validate import settle
 
     arm = load_arm(arm)
     t0 = time.perf_counter()
-    loads = cosserat.case_loads(arm, case, fraction=fraction, chamber=chamber) if case == "pressure" else \
-        cosserat.case_loads(arm, case)
+    loads = cosserat.case_loads(arm, case, fraction=fraction, chamber=chamber, ceiling=ceiling) \
+        if case == "pressure" else cosserat.case_loads(arm, case)
     ph, pmap = _physics(arm, loads.get("gravity", (0.0, 0.0, 0.0)), links_per_segment)
     if case == "pressure":
         pmap.p = loads["pressure"]
@@ -96,14 +97,13 @@ def mujoco_first_mode(arm, *, links_per_segment=None, periods: int = 6) -> dict:
     arm = load_arm(arm)
     t0 = time.perf_counter()
     ph, _ = _physics(arm, (0.0, 0.0, 0.0), links_per_segment)
-    force = 0.01 * arm.material.young_modulus * cosserat.section(arm)[-1]["I"] / arm.total_length**2
-    _hold_tip_force(ph, np.array([force, 0.0, 0.0]))
+    _hold_tip_force(ph, np.array([cosserat.release_force(arm), 0.0, 0.0]))
     m = ph.model.ptr
     slide = m.joint("seg1_link1_ax")
     beta = float(m.dof_damping[slide.dofadr[0]] / m.jnt_stiffness[slide.id])
     m.dof_damping[:] = 0.0
     ph.data.xfrc_applied[:] = 0.0
-    w1 = cosserat._Rod.first_mode_estimate(arm)
+    w1 = cosserat.first_mode_estimate(arm)
     dt = m.opt.timestep
     n_sub = max(1, round(2 * np.pi / w1 / 200 / dt))
     t, x = [], []
@@ -126,7 +126,7 @@ def compare(arm, case: str, *, links_per_segment=None, **kw) -> dict:
         return {**ref, **mj, "error_pct": err, "mujoco_wall_s": mj.pop("wall_s"),
                 "reference_wall_s": ref["wall_s"]}
     tip, info = mujoco_tip(arm, case, links_per_segment=links_per_segment,
-                           **{k: v for k, v in kw.items() if k in ("fraction", "chamber")})
+                           **{k: v for k, v in kw.items() if k in ("fraction", "chamber", "ceiling")})
     err = float(np.linalg.norm(tip - np.array(ref["reference_tip_m"])))
     out = {**ref, "mujoco_tip_m": tip.tolist(), "tip_error_mm": err * 1e3,
            "tip_error_pct_length": err / arm.total_length * 100.0, "mujoco_steady": info["steady"],
@@ -136,11 +136,13 @@ def compare(arm, case: str, *, links_per_segment=None, **kw) -> dict:
     return out
 
 
-def compare_all(arm, *, links_per_segment=None, fractions=cosserat.PRESSURE_FRACTIONS) -> list[dict]:
-    """Every case of one arm: hanging, standing tip load, pressure at each fraction, first mode."""
+def compare_all(arm, *, links_per_segment=None, fractions=cosserat.PRESSURE_FRACTIONS, ceiling=None) -> list[dict]:
+    """Every case of one arm: hanging, standing tip load, pressure at each fraction of ``ceiling`` (default
+    ``pressure_max``), first mode."""
     out = [compare(arm, "hanging", links_per_segment=links_per_segment),
            compare(arm, "standing_tip_load", links_per_segment=links_per_segment)]
-    out += [compare(arm, "pressure", links_per_segment=links_per_segment, fraction=f) for f in fractions]
+    out += [compare(arm, "pressure", links_per_segment=links_per_segment, fraction=f, ceiling=ceiling)
+            for f in fractions]
     return out + [compare(arm, "first_mode", links_per_segment=links_per_segment)]
 
 
@@ -150,8 +152,9 @@ def print_table(arm_name: str, rows: list[dict]) -> None:
         name = r["case"] + (f" {r['fraction']:g}" if "fraction" in r else "")
         if r["case"] == "first_mode":
             print(f"{arm_name:7s} {name:20s} mujoco {r['mujoco_hz']:.3f} Hz  reference {r['reference_hz']:.3f} Hz  "
-                  f"error {r['error_pct']:+.2f} %  zeta {r['damping_ratio']:.2f}  (ref conv {r['convergence_pct']:.3f} %"
-                  f", {r['elements_per_segment']} el/seg)  wall mujoco {r['mujoco_wall_s']:.2f} s "
+                  f"error {r['error_pct']:+.2f} %  zeta {r['damping_ratio']:.2f}  "
+                  f"(ref conv {r['convergence_pct']:.3f} %, {r['elements_per_segment']} el/seg)  "
+                  f"wall mujoco {r['mujoco_wall_s']:.2f} s "
                   f"reference {r['reference_wall_s']:.1f} s", flush=True)
         else:
             print(f"{arm_name:7s} {name:20s} mujoco {np.round(r['mujoco_tip_m'], 4)}  reference "
@@ -159,3 +162,31 @@ def print_table(arm_name: str, rows: list[dict]) -> None:
                   f"({r['tip_error_pct_length']:.3f} %)  (ref conv {r['convergence_mm']:.3f} mm, "
                   f"{r['elements_per_segment']} el/seg)  wall mujoco {r['mujoco_wall_s']:.2f} s "
                   f"reference {r['reference_wall_s']:.1f} s", flush=True)
+
+
+def main(argv=None) -> int:
+    """``python -m mjsoft.validate_cases --arm A [--links N] [--json F]``: every case, one line each."""
+    import argparse
+    import json
+
+    from mjsoft.errors import MjsoftError
+
+    p = argparse.ArgumentParser(prog="python -m mjsoft.validate_cases", description=main.__doc__)
+    p.add_argument("--arm", default="sim3")
+    p.add_argument("--links", type=int, default=None, help="links per segment of the MuJoCo rod")
+    p.add_argument("--json", default=None, metavar="FILE")
+    args = p.parse_args(argv)
+    try:
+        rows = compare_all(args.arm, links_per_segment=args.links)
+    except MjsoftError as err:
+        print(f"error: {err}")
+        return 2
+    print_table(load_arm(args.arm).name, rows)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -120,3 +120,11 @@ def test_pressure_rest_strains():
 def test_zero_crossing_frequency():
     t = np.linspace(0.0, 3.0, 3001)
     assert cosserat.zero_crossing_frequency(t, np.sin(2 * np.pi * 2.3 * t + 0.4)) == pytest.approx(2.3, rel=1e-4)
+
+
+def test_without_pyelastica_one_line_says_how_to_install(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "elastica", None)
+    with pytest.raises(cosserat.MjsoftError, match=r"pip install 'mjsoft\[cosserat\]'"):
+        cosserat.static_tip(_rod_arm(), N)
