@@ -70,15 +70,17 @@ def cowper_shear_coefficient(outer: float, inner: float, nu: float) -> float:
     return 6 * (1 + nu) * (1 + m2) ** 2 / ((7 + 6 * nu) * (1 + m2) ** 2 + (20 + 12 * nu) * m2)
 
 
-def section(arm) -> list[dict]:
-    """Voided section of every segment: area A (m²), second moment I (m⁴), shear coefficient."""
+def section(arm, voided: bool = True) -> list[dict]:
+    """Voided section of every segment: area A (m²), second moment I (m⁴), shear coefficient; the stiffness'
+    "EA_area" and "EI_I" are the same, or the full annulus' with ``voided=False`` (as the MuJoCo rod)."""
     n_holes = 3 * arm.actuation.chambers_per_actuator
     out = []
     for s in arm.segments:
         a_c = s.chamber_area
         area = s.wall_area - n_holes * a_c
         inertia = s.second_moment - n_holes * (math.pi / 64 * s.chamber_diameter**4 + a_c * s.actuator_radius**2 / 2)
-        out.append({"area": area, "I": inertia,
+        out.append({"area": area, "I": inertia, "EA_area": area if voided else s.wall_area,
+                    "EI_I": inertia if voided else s.second_moment,
                     "kappa_shear": cowper_shear_coefficient(s.outer_diameter, s.inner_diameter,
                                                             arm.material.poisson_ratio)})
     return out
@@ -106,12 +108,10 @@ class _Rod:
     """The arm as one Cosserat rod in a PyElastica simulator (module docstring); loads set at build."""
 
     def __init__(self, arm, n_per_segment, *, gravity=(0.0, 0.0, 0.0), tip_force=(0.0, 0.0, 0.0),
-                 tip_couple=(0.0, 0.0, 0.0), pressure=None, thinning=False, damping=None):
-        ea = _elastica()
-        mat = arm.material
-        E, rho = mat.young_modulus, mat.density
-        Gm = E / (2.0 * (1.0 + mat.poisson_ratio))
-        secs = section(arm)
+                 tip_couple=(0.0, 0.0, 0.0), pressure=None, thinning=False, damping=None, voided=True):
+        ea, E, rho = _elastica(), arm.material.young_modulus, arm.material.density
+        Gm = arm.material.shear_modulus
+        secs = section(arm, voided)
         # Voronoi domains (bending) tile [0, L]; nodes at their centres, plus one node beyond each end.
         seg_of = np.repeat(np.arange(arm.n_segments), n_per_segment)
         lv = np.array([arm.segments[i].length / n_per_segment for i in seg_of])
@@ -130,7 +130,8 @@ class _Rod:
             a = np.array([secs[i][key] for i in seg_of])
             return a, (np.concatenate([[a[0]], a]) * half[:, 0] + np.concatenate([a, [a[-1]]]) * half[:, 1]) / phys
 
-        (sec_l, A_el), (inertia, I_el), (_, k_el) = (per_element(k) for k in ("area", "I", "kappa_shear"))
+        (sec_l, A_el), (inertia, I_el), (_, k_el), (_, EA_el), (EI_v, _) = (
+            per_element(k) for k in ("area", "I", "kappa_shear", "EA_area", "EI_I"))
         density_el = rho * phys / le
         rod = ea.CosseratRod.straight_rod(
             n_el, np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), float(s_nodes[-1] - s_nodes[0]),
@@ -140,14 +141,14 @@ class _Rod:
         stiff = np.ones(n_el)
         stiff[0] = le[0] / phys[0]
         for k in range(n_el):
-            rod.shear_matrix[:, :, k] = np.diag([k_el[k] * Gm, k_el[k] * Gm, E]) * A_el[k] * stiff[k]
+            rod.shear_matrix[:, :, k] = np.diag([k_el[k] * Gm, k_el[k] * Gm, E]) * EA_el[k] * stiff[k]
             J = np.diag([I_el[k], I_el[k], 2 * I_el[k]]) * density_el[k] * le[k]
             rod.mass_second_moment_of_inertia[:, :, k] = J
             rod.inv_mass_second_moment_of_inertia[:, :, k] = np.linalg.inv(J)
         # Voronoi point k (node k+1) is domain k: its compliance is lv/B whatever PyElastica's Voronoi length.
         vor = rod.rest_voronoi_lengths
         for k in range(n_el - 1):
-            rod.bend_matrix[:, :, k] = np.diag([E, E, 2 * Gm]) * inertia[k] * vor[k] / lv[k]
+            rod.bend_matrix[:, :, k] = np.diag([E, E, 2 * Gm]) * EI_v[k] * vor[k] / lv[k]
         if pressure is not None:
             self._pressurise(arm, rod, np.asarray(pressure, float), seg_of, lv, half, phys, E, secs, thinning)
         self.rod, self.length = rod, float(bounds[-1])
@@ -183,7 +184,7 @@ class _Rod:
             c1 = float((pi * np.sin(psi)).sum() * a * seg.actuator_radius)
             c2 = float(-(pi * np.cos(psi)).sum() * a * seg.actuator_radius)
             couple = math.hypot(c1, c2)
-            EA, EI = E * secs[i]["area"], E * secs[i]["I"]
+            EA, EI = E * secs[i]["EA_area"], E * secs[i]["EI_I"]
             sig[i], k0 = pressure_rest_strains(EA, EI, force, couple, thinning)
             # Elastica's kappa is the rotation d_k -> d_{k+1}: along the couple (a long chamber on +x turns
             # d3 towards -x).
@@ -211,12 +212,10 @@ class _Rod:
     def relax(self, t_max: float = T_MAX) -> tuple[bool, float]:
         """Damped relaxation to rest (module docstring). Returns (converged, simulated time, s)."""
         calm, t0 = 0, self.time
-        while self.time - t0 < t_max:
+        while self.time - t0 < t_max and calm < CALM_CHECKS:
             self.run(CHECK_EVERY)
             calm = calm + 1 if self.tip_speed() < SPEED_TOL * self.length else 0
-            if calm >= CALM_CHECKS:
-                return True, float(self.time - t0)
-        return False, float(self.time - t0)
+        return calm >= CALM_CHECKS, float(self.time - t0)
 
 
 _CLASSES: dict = {}
@@ -285,13 +284,13 @@ def release_force(arm) -> float:
     return 0.01 * arm.material.young_modulus * section(arm)[-1]["I"] / arm.total_length**2
 
 
-def free_vibration(arm, n_per_segment: int = ELEMENTS, periods: int = 6) -> tuple[float, dict]:
+def free_vibration(arm, n_per_segment: int = ELEMENTS, periods: int = 6, voided: bool = True) -> tuple[float, dict]:
     """First bending frequency (Hz) of the clamped arm, gravity off: a small lateral tip force is relaxed,
     then released without damping; the frequency is from the upward zero crossings of the tip's x."""
     t0 = time.perf_counter()
     arm = load_arm(arm)
     w1 = first_mode_estimate(arm)
-    rod = _Rod(arm, n_per_segment, tip_force=(release_force(arm), 0.0, 0.0))
+    rod = _Rod(arm, n_per_segment, tip_force=(release_force(arm), 0.0, 0.0), voided=voided)
     rod.relax()
     rod.state["tip_force"] = np.zeros(3)
     rod.state["damping"] = 1.0
@@ -356,18 +355,18 @@ def arm_weight(arm) -> float:
 
 def reference(arm, case: str, *, n_per_segment: int = ELEMENTS, **kw) -> dict:
     """The Cosserat reference of one case (``hanging``, ``standing_tip_load``, ``pressure`` (``fraction`` of
-    ``pressure_max``, ``chamber``, ``thinning``), ``first_mode``), converged by doubling the elements.
+    ``pressure_max``, ``chamber``, ``thinning``, ``ceiling``), ``first_mode``), converged by doubling the
+    elements; ``voided=False`` takes the stiffness from the full annulus, as the MuJoCo rod does.
 
     Returns:
         ``reference_tip_m`` [x, y, z] (statics) or ``reference_hz`` (first_mode), the loads, the
         convergence check (``convergence_mm`` / ``convergence_pct``, the elements) and ``wall_s``.
     """
-    arm = load_arm(arm)
+    arm, t0, voided = load_arm(arm), time.perf_counter(), kw.pop("voided", True)
     L = arm.total_length
-    t0 = time.perf_counter()
     if case == "first_mode":
         def run(n):
-            hz, info = free_vibration(arm, n)
+            hz, info = free_vibration(arm, n, voided=voided)
             return {"hz": hz, **info, "diff": lambda o, hz=hz: abs(hz - o["hz"]) / hz * 100.0}
 
         res, chk = _converged(run, MODE_CONVERGED_PCT, n_per_segment)
@@ -375,7 +374,7 @@ def reference(arm, case: str, *, n_per_segment: int = ELEMENTS, **kw) -> dict:
                 "convergence_pct": chk["difference"], "converged": chk["ok"],
                 "elements_per_segment": chk["elements_per_segment"], "wall_s": time.perf_counter() - t0,
                 "wall_s_finest": res["wall_s"]}
-    loads = case_loads(arm, case, **kw)
+    loads = case_loads(arm, case, **kw) | {"voided": voided}
 
     def run(n):
         tip, info = static_tip(arm, n, **loads)

@@ -128,3 +128,16 @@ def test_without_pyelastica_one_line_says_how_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "elastica", None)
     with pytest.raises(cosserat.MjsoftError, match=r"pip install 'mjsoft\[cosserat\]'"):
         cosserat.static_tip(_rod_arm(), N)
+
+
+def test_mujoco_side_of_the_hanging_case_shares_the_reference_frame():
+    from mjsoft import validate_cases
+
+    r = validate_cases.compare("proto2", "hanging")
+    mj, ref = np.array(r["mujoco_tip_m"]), np.array(r["reference_tip_m"])
+    assert r["converged"] and r["convergence_pct"] < cosserat.CONVERGED_PCT and r["mujoco_steady"]
+    assert r["tip_error_mm"] == pytest.approx(np.linalg.norm(mj - ref) * 1e3)
+    # Both sag along +x (gravity) by about a third of the length; they differ by the rod's stiffer section.
+    for tip in (mj, ref):
+        assert 0.2 < tip[0] / 0.094 < 0.4 and abs(tip[1]) < 1e-6
+    assert r["tip_error_pct_length"] < 15.0
