@@ -45,7 +45,7 @@ ELEMENTS = 8               # elements per segment to start with (n); doubled unt
 SPEED_TOL = 1.0e-4         # tip speed / L, 1/s
 CALM_CHECKS = 3
 CHECK_EVERY = 0.02         # s
-T_MAX = 20.0               # s of simulated relaxation
+T_MAX = 10.0               # s of simulated relaxation
 CONVERGED_PCT = 0.05       # % of L: largest tip difference between n and 2n elements per segment
 MODE_CONVERGED_PCT = 0.2   # %: largest first-mode difference between n and 2n
 MAX_DOUBLINGS = 3
@@ -318,9 +318,11 @@ def zero_crossing_frequency(t, x) -> float:
 def _converged(run, tol, n0):
     """Run ``run(n)`` at n0, 2 n0, ... until two successive results differ by less than ``tol`` (as
     ``run`` measures it). Returns (the finer result, the check)."""
-    n, prev = n0, run(n0)
+    n, prev, diff = n0, run(n0), float("inf")
     for _ in range(MAX_DOUBLINGS):
         cur = run(2 * n)
+        if not cur.get("converged", True):     # a finer rod that does not settle: keep the last check
+            return prev, {"elements_per_segment": n, "difference": diff, "ok": False}
         diff, n, prev = cur["diff"](prev), 2 * n, cur
         if diff < tol:
             break
@@ -329,9 +331,7 @@ def _converged(run, tol, n0):
 
 def pressure_vector(arm, level: float, chamber: int = 1) -> np.ndarray:
     """Channel pressures (3N,): ``level`` (Pa) on chamber ``chamber`` of every segment, zero elsewhere."""
-    p = np.zeros(arm.n_chambers)
-    p[chamber - 1::3] = level
-    return p
+    return np.where(np.arange(arm.n_chambers) % 3 == chamber - 1, float(level), 0.0)
 
 
 def case_loads(arm, case: str, fraction: float = 0.5, chamber: int = 1, thinning: bool = False,
