@@ -2,7 +2,9 @@
 position error against time, MFI in blue and APF in red, goal and obstacles marked; and the validation
 plot (rod against the modal kinematics).
 
-Matplotlib with the Agg backend (no display needed). Inputs are run records or their log arrays.
+The functions return ``matplotlib.figure.Figure`` objects and never touch the global backend or pyplot
+(a notebook's inline plots keep working); :func:`save` writes one through the Agg canvas, no display
+needed. Inputs are run records or their log arrays.
 """
 
 from __future__ import annotations
@@ -12,9 +14,12 @@ import pathlib
 from collections.abc import Mapping
 
 import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 COLOURS = {"MFI": "tab:blue", "APF": "tab:red"}
-OTHER_COLOURS = ("tab:green", "tab:purple", "tab:orange", "tab:brown")
+GOAL_COLOUR = "tab:green"   # as in the videos (mjsoft.render)
+OTHER_COLOURS = ("tab:purple", "tab:orange", "tab:brown")
 OBSTACLE_COLOUR = "0.35"
 
 
@@ -85,24 +90,46 @@ def _draw_obstacle(ax, ob, lo, hi) -> None:
                     linewidth=0)
 
 
-def plot_comparison(records: Mapping[str, str | os.PathLike | Mapping], out_stem: str | os.PathLike, *,
-                    scene=None, title: str | None = None) -> list[pathlib.Path]:
-    """Write ``<out_stem>.png`` and ``<out_stem>.svg``: (a) tip trajectories in 3-D, (b) position error.
+def _limits(points, scene) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of the 3-D box: the trajectories and goal, and the obstacles up to one data extent beyond
+    them (a wall much wider than the run would otherwise shrink the paths to a corner)."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    pad = max(float(np.max(hi - lo)), 2e-3)
+    for ob in (scene.obstacles if scene is not None else ()):
+        reach = np.abs(rotation_xyz(ob.euler)) @ _half_extent(ob)
+        pos = np.asarray(ob.position, float)
+        lo = np.minimum(lo, np.maximum(pos - reach, points.min(axis=0) - pad))
+        hi = np.maximum(hi, np.minimum(pos + reach, points.max(axis=0) + pad))
+    # A flat run (a planar arm) still gets a box of some depth: at least a tenth of the largest side.
+    grow = np.maximum(0.1 * float(np.max(hi - lo)) - (hi - lo), 0) / 2 + 0.02 * float(np.max(hi - lo))
+    return lo - grow, hi + grow
+
+
+def _half_extent(ob) -> np.ndarray:
+    size = np.asarray(ob.size, float)
+    if ob.shape == "box":
+        return size
+    if ob.shape == "sphere":
+        return np.full(3, size[0])
+    return np.array([size[0], size[0], size[1] + (size[0] if ob.shape == "capsule" else 0.0)])
+
+
+def plot_comparison(records: Mapping[str, str | os.PathLike | Mapping], *, scene=None, title: str | None = None,
+                    fig: Figure | None = None) -> Figure:
+    """The Fig. 4-style comparison: (a) tip trajectories in 3-D, (b) position error against time.
 
     Args:
         records: label ("MFI", "APF", ...) -> record folder, Record, or dict of log arrays with at least
             ``time`` (T,) s, ``tip_measured`` (T, 3) m and ``goal`` (3,) m.
-        out_stem: output path without suffix.
         scene: a :class:`mjsoft.scene.Scene` whose obstacles to draw; default the first record's task.
         title: figure title.
+        fig: a figure to draw into (e.g. ``pyplot.figure()`` to show it); default a new
+            ``matplotlib.figure.Figure``, not registered with pyplot.
 
     Returns:
-        The written paths, PNG then SVG.
+        The figure; :func:`save` writes it. The global matplotlib backend and pyplot are left alone.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
     from matplotlib.ticker import MaxNLocator
 
     if not records:
@@ -115,11 +142,12 @@ def plot_comparison(records: Mapping[str, str | os.PathLike | Mapping], out_stem
     goal = next((np.asarray(log["goal"], float) for log in runs.values()
                  if "goal" in log and np.all(np.isfinite(log["goal"]))), None)
 
-    fig = plt.figure(figsize=(11, 4.6))
+    fig = fig if fig is not None else Figure(figsize=(11, 4.6))
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
     points = [goal[None]] if goal is not None else []
     others = iter(OTHER_COLOURS)
+    handles = []
     for name, log in runs.items():
         colour = COLOURS.get(name) or next(others, "k")
         tip = np.asarray(log["tip_measured"], float)
@@ -129,34 +157,35 @@ def plot_comparison(records: Mapping[str, str | os.PathLike | Mapping], out_stem
         if not len(tip):
             continue
         points.append(tip)
-        ax3.plot(tip[:, 0], tip[:, 1], tip[:, 2], color=colour, lw=1.6, label=name)
-        ax3.scatter(*tip[0], color=colour, marker="o", s=18)
-        ax3.scatter(*tip[-1], color=colour, marker="x", s=30)
+        handles += ax3.plot(tip[:, 0], tip[:, 1], tip[:, 2], color=colour, lw=1.6, label=name)
+        ax3.scatter(*tip[0], color=colour, marker="o", s=18, depthshade=False)
+        ax3.scatter(*tip[-1], color=colour, marker="x", s=30, depthshade=False)
         g = np.asarray(log.get("goal", goal), float) if goal is not None else None
         if g is not None:
             ax2.plot(t - t[0], 1e3 * np.linalg.norm(tip - g, axis=1), color=colour, lw=1.6, label=name)
+    handles += [Line2D([], [], color="0.3", marker="o", ls="none", ms=5, label="start"),
+                Line2D([], [], color="0.3", marker="x", ls="none", ms=6, label="end")]
     if goal is not None:
-        ax3.scatter(*goal, color="k", marker="*", s=120, label="goal", depthshade=False)
+        handles.append(ax3.scatter(*goal, color=GOAL_COLOUR, edgecolor="k", linewidth=0.5, marker="*", s=140,
+                                   label="goal", depthshade=False))
     if points:
-        allp = np.concatenate(points)
-        # A cube around the data: equal scale on the three axes without squashing a flat path.
-        centre = (allp.min(axis=0) + allp.max(axis=0)) / 2
-        half = 0.55 * max(float(np.max(allp.max(axis=0) - allp.min(axis=0))), 2e-3)
-        lo, hi = centre - half, centre + half
+        lo, hi = _limits(np.concatenate(points), scene)
         if scene is not None:
             for ob in scene.obstacles:
                 _draw_obstacle(ax3, ob, lo, hi)
+            if scene.obstacles:
+                handles.append(Patch(facecolor=OBSTACLE_COLOUR, alpha=0.35, label="obstacle"))
         ax3.set_xlim(lo[0], hi[0])
         ax3.set_ylim(lo[1], hi[1])
         ax3.set_zlim(lo[2], hi[2])
-        ax3.set_box_aspect((1, 1, 1))
+        ax3.set_box_aspect(tuple(hi - lo))  # equal scale: a metre is as long on every axis
     for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
         axis.set_major_locator(MaxNLocator(4))
     ax3.set_xlabel("x (m)")
     ax3.set_ylabel("y (m)")
     ax3.set_zlabel("z (m)")
     ax3.set_title("(a) tip trajectory")
-    ax3.legend(loc="upper left", fontsize=8)
+    ax3.legend(handles=handles, loc="upper left", fontsize=8)
     if scene is not None and getattr(scene, "goal_tolerance", None):
         ax2.axhline(1e3 * scene.goal_tolerance, color="0.5", ls="--", lw=0.8, label="tolerance")
     ax2.set_xlabel("time (s)")
@@ -168,29 +197,34 @@ def plot_comparison(records: Mapping[str, str | os.PathLike | Mapping], out_stem
     if title:
         fig.suptitle(title)
     fig.tight_layout()
+    return fig
 
-    stem = pathlib.Path(out_stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
+
+def save(fig: Figure, *paths: str | os.PathLike, dpi: int = 150) -> list[pathlib.Path]:
+    """Write ``fig`` to each path (the format from its suffix: .png, .svg, .pdf) through the Agg canvas,
+    each atomically (a temporary sibling, then a rename). Returns the paths."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
     written = []
-    for suffix in (".png", ".svg"):
-        path = stem.with_name(stem.name + suffix)
-        tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{suffix}")
-        fig.savefig(tmp, dpi=150, format=suffix[1:])
-        os.replace(tmp, path)
+    for path in map(pathlib.Path, paths):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+        try:
+            canvas.print_figure(tmp, dpi=dpi, format=path.suffix[1:].lower() or "png")
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         written.append(path)
-    plt.close(fig)
     return written
 
 
-def plot_validation(result: dict, path: str) -> None:
-    """Tip / body error against the largest segment bending angle, and rod vs kinematic shapes (PNG)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
+def plot_validation(result: dict, *, fig: Figure | None = None) -> Figure:
+    """Tip / body error against the largest segment bending angle, and rod vs kinematic shapes; ``fig`` as
+    in :func:`plot_comparison`. Returns the figure."""
     shapes = result.get("shapes", [])
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    fig = fig if fig is not None else Figure(figsize=(15, 4.8))
+    axes = fig.subplots(1, 3)
     ps = result["per_sample"]
     ax = axes[0]
     ax.scatter(np.degrees(ps["max_bend_rad"]), ps["tip_error_mm"], s=12, label="tip")
@@ -214,5 +248,4 @@ def plot_validation(result: dict, path: str) -> None:
         ax.set_title(f"shapes, {label}-z projection")
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig

@@ -78,8 +78,9 @@ def compare(args) -> int:
     print(episode.format_table(summary))
     recs = summary["records"]
     if len(recs) == 2:      # the first seed's full records: the plot and the video
-        figs = plots.plot_comparison({"MFI": recs["mfi"], "APF": recs["apf"]}, folder / "comparison",
-                                     title=f"{task.name} ({summary['plant']} plant), seed {args.first_seed}")
+        fig = plots.plot_comparison({"MFI": recs["mfi"], "APF": recs["apf"]},
+                                    title=f"{task.name} ({summary['plant']} plant), seed {args.first_seed}")
+        figs = plots.save(fig, folder / "comparison.png", folder / "comparison.svg")
         print(f"plots: {', '.join(str(f) for f in figs)}")
     with _outputs_after(folder):
         if args.json:

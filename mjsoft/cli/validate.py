@@ -46,7 +46,7 @@ def validate_cmd(args) -> int:
                                 progress=True, keep_shapes=4 if args.plot else 0)
     _print_summary(r)
     if args.plot:
-        plots.plot_validation(r, args.plot)
+        plots.save(plots.plot_validation(r), args.plot, dpi=110)
         print(f"  plot: {args.plot}")
     if args.json:
         r.pop("shapes", None)
