@@ -18,7 +18,7 @@ from mjsoft import names
 # (the floor recedes: a depth cue) except "top", which looks straight down with +y up the image.
 VIEWS = {"front": (90.0, -12.0), "side": (180.0, -12.0), "top": (90.0, -90.0), "oblique": (135.0, -30.0)}
 MARGIN = 1.08            # distance beyond the tightest fit, so nothing touches the image edge
-OBSTACLE_REACH = 0.5     # obstacles count up to this many arm-bound extents beyond the arm's bounds
+OBSTACLE_REACH = 0.5     # an obstacle counts up to this many arm-bound extents round its centre
 
 
 def _axes(azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -42,8 +42,8 @@ def _geom_boxes(model: mujoco.MjModel, data: mujoco.MjData, ids) -> np.ndarray:
 
 def scene_points(model: mujoco.MjModel, qpos_rows, tip, goal) -> np.ndarray:
     """Points the framing must contain, (P, 3): the arm's geoms at the given qpos rows (first and last
-    state), the logged tip path, the base, the goal, and the obstacles clipped to a region around the arm
-    (a wall much wider than the arm's reach would otherwise shrink the arm to a few pixels)."""
+    state), the logged tip path, the base, the goal, and each obstacle's box clipped to a region round its
+    centre (a wall much wider than the arm's reach would otherwise shrink the arm to a few pixels)."""
     data = mujoco.MjData(model)
     arm = [g for g in range(model.ngeom) if model.geom_bodyid[g] != 0]
     obstacles = [g for g in range(model.ngeom) if (model.geom(g).name or "").startswith(names.obstacle(""))]
@@ -56,29 +56,32 @@ def scene_points(model: mujoco.MjModel, qpos_rows, tip, goal) -> np.ndarray:
         pts.append(np.asarray(goal, float)[None])
     arm_pts = np.concatenate(pts)
     arm_pts = arm_pts[np.all(np.isfinite(arm_pts), axis=1)]
-    lo, hi = arm_pts.min(axis=0), arm_pts.max(axis=0)
-    pad = OBSTACLE_REACH * float(np.max(hi - lo))
-    obs = np.clip(_geom_boxes(model, data, obstacles), lo - pad, hi + pad)
-    return np.concatenate([arm_pts, obs])
+    extent = OBSTACLE_REACH * max(float(np.max(np.ptp(arm_pts, axis=0))), 1e-2)
+    boxes = [_geom_boxes(model, data, [g]) for g in obstacles]
+    obs = [np.clip(b, b.mean(axis=0) - extent, b.mean(axis=0) + extent) for b in boxes]
+    return np.concatenate([arm_pts, *obs])
 
 
 def framed_camera(points, view: str, aspect: float, fovy: float) -> mujoco.MjvCamera:
     """A free camera looking along ``view`` (a key of VIEWS) whose image (``aspect`` = width/height,
-    vertical field of view ``fovy`` degrees) holds every point of ``points`` (the corners of their box)."""
+    vertical field of view ``fovy`` degrees) holds every one of ``points`` (P, 3), roughly centred."""
     azimuth, elevation = VIEWS[view]
     forward, up, right = _axes(azimuth, elevation)
     pts = np.asarray(points, float)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    centre = (lo + hi) / 2
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    q = corners - centre
     tan_v = np.tan(np.radians(fovy) / 2)
     tan_h = tan_v * aspect
-    # A corner at depth (d + q·forward) is in the image when |q·right| <= depth·tan_h and |q·up| <= depth·tan_v.
-    need = np.maximum(np.abs(q @ right) / tan_h, np.abs(q @ up) / tan_v) - q @ forward
+    centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
+    for _ in range(3):  # fit, then move the look-at point so that the image bounds sit symmetrically
+        q = pts - centre
+        # A point at depth d + q·forward is in the image when |q·right| <= depth·tan_h, |q·up| <= depth·tan_v.
+        distance = max(float(np.max(np.maximum(np.abs(q @ right) / tan_h, np.abs(q @ up) / tan_v) - q @ forward)),
+                       1e-3)
+        depth = distance + q @ forward
+        x, y = (q @ right) / depth, (q @ up) / depth
+        centre = centre + distance * (right * (x.max() + x.min()) / 2 + up * (y.max() + y.min()) / 2)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = centre
-    cam.distance = MARGIN * max(float(need.max()), 1e-3)
+    cam.distance = MARGIN * distance
     cam.azimuth, cam.elevation = azimuth, elevation
     return cam

@@ -3,13 +3,15 @@
 A record (:mod:`mjsoft.record`) logs the full MuJoCo ``qpos`` of every control step and keeps the compiled
 model (``model.xml``), so a run is re-rendered without re-simulating: each frame sets ``qpos`` and runs
 only the position stages (``mj_kinematics`` ...). Decorations drawn on top of the model's own geoms: the
-goal (red sphere), the tip trail (blue or the panel's colour), and each valid sensed closest point
-(green sphere with a connector to the arm point it was sensed from).
+goal (green sphere), the tip trail (MFI blue, APF red), and each valid sensed closest point (magenta
+sphere with a connector to the arm point it was sensed from); a caption names the task, controller, time
+and status, a legend line the markers. The named views are framed on the run (:mod:`mjsoft.framing`).
 
-Settings for a CPU-only machine (Mesa llvmpipe through EGL): shadows and reflections off,
-``visual.quality.offsamples = 0`` (no MSAA); the shadow map is what costs. ``MUJOCO_GL`` defaults to egl,
-else osmesa (:mod:`mjsoft.gl`); where EGL cannot make a context at render time, OSMesa is tried.
-Videos go through mediapy and the ffmpeg binary that imageio-ffmpeg ships.
+Settings for a CPU-only machine (Mesa llvmpipe through EGL): reflections off, ``visual.quality.offsamples
+= 0`` (no MSAA), shadows from a small shadow map (SHADOW_SIZE: the depth cue, at a few ms a frame, where
+MuJoCo's default map costs several times that; ``mjsoft bench render`` prints the figures). ``MUJOCO_GL``
+defaults to egl, else osmesa (:mod:`mjsoft.gl`); where EGL cannot make a context at render time, OSMesa is
+tried. Files are written by :mod:`mjsoft.video`.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ choose_backend()
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjsoft import captions  # noqa: E402
+from mjsoft import captions, framing, video  # noqa: E402
 from mjsoft.errors import MjsoftError  # noqa: E402
 from mjsoft.record import Record, load_record  # noqa: E402
 
@@ -35,10 +37,14 @@ DEFAULT_CAMERA = "front"
 DEFAULT_SIZE = (640, 480)
 DEFAULT_FPS = 20.0
 
-GOAL_RGBA = (0.9, 0.1, 0.1, 1.0)
-SENSED_RGBA = (0.1, 0.85, 0.2, 1.0)  # green: stands out from the orange arm, blue sky, grey floor
+GOAL_RGBA = (0.1, 0.8, 0.25, 1.0)      # green: neither trail colour, apart from the orange arm
+SENSED_RGBA = (0.9, 0.2, 0.9, 1.0)     # magenta: apart from the arm, the trails, the sky and the floor
 TRAIL_RGBA = {"MFI": (0.12, 0.35, 0.95, 1.0), "APF": (0.9, 0.15, 0.15, 1.0)}
-DEFAULT_TRAIL_RGBA = (0.12, 0.35, 0.95, 1.0)
+DEFAULT_TRAIL_RGBA = TRAIL_RGBA["MFI"]
+LEGEND = (("goal", GOAL_RGBA), ("sensed obstacle point", SENSED_RGBA))
+SHADOW_SIZE = 1024  # px, shadow map side (MuJoCo's default 4096 costs several times more on llvmpipe)
+TESSELLATION = (12, 6)  # slices, stacks of round geoms (MuJoCo's 28, 16): the same look at video sizes, and the
+                        # shadow pass draws every geom again
 MAX_TRAIL_SEGMENTS = 400  # trail points are subsampled beyond this, so the scene never overflows
 
 _PROBE = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco/>'); "
@@ -78,15 +84,19 @@ def _use_osmesa() -> bool:
     return True
 
 
-def make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
-    """A ``mujoco.Renderer`` with the fast settings (no shadows, reflections or MSAA).
+def make_renderer(model: mujoco.MjModel, width: int, height: int, *, shadow_size: int = 0) -> mujoco.Renderer:
+    """A ``mujoco.Renderer`` with the fast settings (no reflections or MSAA, coarser round geoms; shadows
+    only from a ``shadow_size`` map, 0 = none).
 
-    Changes only ``model.vis`` (offscreen buffer size, ``offsamples``), never the physics.
+    Changes only ``model.vis`` (offscreen buffer, shadow map, tessellation, ``offsamples``), never the physics.
     Raises MjsoftError in one line when no offscreen GL context can be made.
     """
     model.vis.quality.offsamples = 0
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+    model.vis.quality.numslices, model.vis.quality.numstacks = TESSELLATION
+    if shadow_size:
+        model.vis.quality.shadowsize = shadow_size
     errors = []
     for attempt in ("current", "osmesa"):
         if attempt == "osmesa" and not (os.environ.get("MUJOCO_GL") == "egl" and _use_osmesa()):
@@ -96,19 +106,11 @@ def make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Rend
         except Exception as err:  # noqa: BLE001 - GL failures come as many types
             errors.append(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}: {str(err).splitlines()[0][:120]}")
             continue
-        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(shadow_size > 0)
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         return renderer
     raise MjsoftError("no offscreen OpenGL: " + "; ".join(errors)
                       + " (install EGL, e.g. libegl1, or OSMesa, libosmesa6, and set MUJOCO_GL)")
-
-
-def _ffmpeg():
-    import imageio_ffmpeg
-    import mediapy
-
-    mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-    return mediapy
 
 
 # ------------------------------------------------------------------------------------------- models
@@ -134,12 +136,13 @@ def record_model(record: Record) -> mujoco.MjModel:
 
 def frame_indices(time: np.ndarray, fps: float, duration: float | None = None) -> np.ndarray:
     """Log rows to show at ``fps`` in real time for ``duration`` s (default the log's): the last step at or
-    before each frame time, held after the log ends; shape (F,)."""
+    before each frame time, held after the log ends; shape (F,). The last frame is at or after the end,
+    so a video ends on the final logged state (the row that says how the episode ended)."""
     time = np.asarray(time, dtype=float)
     if time.size == 0:
         return np.zeros(0, dtype=int)
     t = time - time[0]
-    n = int(np.floor((t[-1] if duration is None else duration) * fps + 1e-9)) + 1
+    n = int(np.ceil((t[-1] if duration is None else duration) * fps - 1e-9)) + 1
     return np.clip(np.searchsorted(t, np.arange(n) / fps + 1e-9, side="right") - 1, 0, time.size - 1)
 
 
@@ -171,15 +174,16 @@ class FrameSource:
     Args:
         record: the loaded record.  model: its MjModel (None: :func:`record_model`).
         renderer: a renderer to share (same model and size), else one is made.
-        camera: camera name in the model, or "free".  size: (width, height), pixels.
-        trail_rgba: colour of the tip trail.
+        camera: a view of :data:`mjsoft.framing.VIEWS` (framed on this record), a camera name in the model,
+            "free", or an ``MjvCamera``.  size: (width, height), pixels.
+        trail_rgba: colour of the tip trail.  shadow_size: the shadow map's side, px (0: no shadows).
         tendons: draw the chamber tendons (inside the arm; they double a frame's cost on a software renderer).
     """
 
     def __init__(self, record: Record, *, model: mujoco.MjModel | None = None,
-                 renderer: mujoco.Renderer | None = None, camera: str = DEFAULT_CAMERA,
+                 renderer: mujoco.Renderer | None = None, camera: str | mujoco.MjvCamera = DEFAULT_CAMERA,
                  size: tuple[int, int] = DEFAULT_SIZE, trail_rgba=DEFAULT_TRAIL_RGBA,
-                 tendons: bool = False):
+                 shadow_size: int = SHADOW_SIZE, tendons: bool = False):
         self.record, self.log = record, record.log
         self.model = model if model is not None else record_model(record)
         nq = self.log["qpos"].shape[1]
@@ -191,9 +195,9 @@ class FrameSource:
         if bad.size:
             raise MjsoftError(f"qpos has non-finite values (first at step {bad[0]}): nothing to draw there",
                               file=str(record.path / "log.npz"), key="qpos")
-        self.camera = self._camera_id(camera)
+        self.camera = self._camera(camera, size)
         self.data = mujoco.MjData(self.model)
-        self.renderer = renderer or make_renderer(self.model, *size)
+        self.renderer = renderer or make_renderer(self.model, *size, shadow_size=shadow_size)
         self.trail_rgba = trail_rgba
         self.option = mujoco.MjvOption()
         self.option.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = int(tendons)
@@ -204,14 +208,27 @@ class FrameSource:
         self.scale = reach if reach > 1e-3 else max(float(self.model.stat.extent), 1e-2)
         tip_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "tip")
         self._tip_site = tip_site if tip_site >= 0 else None
+        goal_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "goal")
+        if goal_site >= 0:  # the model's own goal marker, under the drawn one: the same colour
+            self.model.site_rgba[goal_site] = GOAL_RGBA
 
-    def _camera_id(self, name: str) -> int:
+    def points(self) -> np.ndarray:
+        """What a framed camera must show of this record (:func:`mjsoft.framing.scene_points`)."""
+        return framing.scene_points(self.model, self.log["qpos"][[0, -1]], self.log["tip_measured"],
+                                    self.log["goal"])
+
+    def _camera(self, name, size) -> int | mujoco.MjvCamera:
+        if isinstance(name, mujoco.MjvCamera):
+            return name
+        if name in framing.VIEWS:
+            return framing.framed_camera(self.points(), name, size[0] / size[1], self.model.vis.global_.fovy)
         if name == "free":
             return -1
         cid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
         if cid < 0:
             names = [self.model.camera(i).name for i in range(self.model.ncam)]
-            raise MjsoftError(f"no camera {name!r}; the model has {names + ['free']}", key="camera")
+            raise MjsoftError(f"no camera {name!r}; the model has {list(framing.VIEWS) + names + ['free']}",
+                              key="camera")
         return cid
 
     def render(self, i: int) -> np.ndarray:
@@ -266,62 +283,15 @@ class FrameSource:
         self.renderer.close()
 
 
-# ------------------------------------------------------------------------------------------- writing
-
-MAX_SIDE = 8192          # px, largest frame side (MuJoCo's offscreen buffer)
-
-
-def check_size(size, path) -> tuple[int, int]:
-    """(width, height) for an image or video at ``path``: 2 .. MAX_SIDE, even for H.264 (``.mp4``)."""
-    w, h = (int(v) for v in size)
-    if w < 2 or h < 2:
-        raise MjsoftError(f"image size must be at least 2x2, got {w}x{h}", key="size")
-    if w > MAX_SIDE or h > MAX_SIDE:
-        raise MjsoftError(f"image size must be at most {MAX_SIDE}x{MAX_SIDE}, got {w}x{h}", key="size")
-    if _codec(path) == "h264" and (w % 2 or h % 2):
-        raise MjsoftError(f"H.264 video needs an even width and height, got {w}x{h}", key="size")
-    return w, h
-
-
-def _written(path, write) -> pathlib.Path:
-    """Call ``write(tmp)`` on a temporary sibling of ``path``, then rename it to ``path``."""
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
-
-
-def _write_video(path, frames, n: int, shape_hw, fps: float, *, progress: bool, desc: str) -> pathlib.Path:
-    """Stream ``n`` frames into ``path``."""
-    from tqdm import tqdm
-
-    def write(tmp):
-        with _ffmpeg().VideoWriter(tmp, shape=shape_hw, fps=fps, codec=_codec(path)) as writer:
-            for frame in tqdm(frames, total=n, desc=desc, unit="frame", disable=not progress, leave=False):
-                writer.add_image(frame)
-
-    return _written(path, write)
-
-
-def _codec(path) -> str:
-    suffix = pathlib.Path(path).suffix.lower()
-    return {".gif": "gif", ".mp4": "h264"}.get(suffix, suffix[1:])
-
-
 def render_record(record_path: Record | str | os.PathLike, video_path: str | os.PathLike, *,
                   camera: str = DEFAULT_CAMERA, size: tuple[int, int] = DEFAULT_SIZE,
                   fps: float = DEFAULT_FPS, progress: bool = True, model: mujoco.MjModel | None = None,
                   caption: bool = True) -> pathlib.Path:
     """Re-render a record (folder or Record) into a video (``.mp4`` H.264, or ``.gif``) at ``fps`` in real
-    time, ``size`` (width, height) pixels, from ``camera`` (a model camera or "free"); ``model``: the
-    record's MjModel when the caller has it (else :func:`record_model`); ``caption``: the time and status
-    in the corner. Returns the video path."""
+    time, ``size`` (width, height) pixels, from ``camera`` (see :class:`FrameSource`); ``model``: the
+    record's MjModel when the caller has it (else :func:`record_model`); ``caption``: task, controller,
+    time and status in the corner and the markers' legend. The last frame is the final logged state.
+    Returns the video path."""
     return _render([record_path], video_path, (None,), camera, size, fps, progress, (model,), caption)
 
 
@@ -333,8 +303,8 @@ def render_side_by_side(record_a: Record | str | os.PathLike, record_b: Record |
                         ) -> pathlib.Path:
     """Two records in one video, left and right, each panel labelled; ``size`` is one panel's.
 
-    The shorter run holds its last frame until the longer one ends. Records of the same model share
-    one model and renderer.
+    The shorter run holds its last frame until the longer one ends. Both panels are framed on both runs
+    (one view); records of the same model share one model and renderer.
     """
     return _render([record_a, record_b], video_path, labels, camera, size, fps, progress, models, True)
 
@@ -350,10 +320,15 @@ def _model_text(rec: Record) -> str:
     return rec.model_file.read_text() if rec.model_file is not None else rec.task_toml
 
 
+def _captioned(src: FrameSource, i: int, title: str) -> np.ndarray:
+    img = captions.label(src.render(i), captions.caption(src.log, i, title))
+    return captions.legend(img, LEGEND + (("tip path", src.trail_rgba),))
+
+
 def _render(records, video_path, labels, camera, size, fps, progress, models, caption) -> pathlib.Path:
     """Panels side by side, one per record (labelled, trail in the label's colour)."""
     recs = [_loaded(r) for r in records]
-    w, h = check_size(size, video_path)
+    w, h = video.check_size(size, video_path)
     srcs: list[FrameSource] = []
     try:
         for k, (rec, model, name) in enumerate(zip(recs, models, labels, strict=True)):
@@ -361,20 +336,26 @@ def _render(records, video_path, labels, camera, size, fps, progress, models, ca
             srcs.append(FrameSource(rec, model=srcs[0].model if same else model, camera=camera, size=(w, h),
                                     renderer=srcs[0].renderer if same else None,
                                     trail_rgba=TRAIL_RGBA.get(name, TRAIL_RGBA["APF"] if k else DEFAULT_TRAIL_RGBA)))
+        if len(srcs) > 1 and camera in framing.VIEWS:
+            cam = framing.framed_camera(np.concatenate([s.points() for s in srcs]), camera, w / h,
+                                        srcs[0].model.vis.global_.fovy)
+            for s in srcs:
+                s.camera = cam
         duration = max(r.log["time"][-1] - r.log["time"][0] for r in recs)
         idx = [frame_indices(r.log["time"], fps, duration) for r in recs]
+        titles = [captions.run_title(r, name) for r, name in zip(recs, labels, strict=True)]
 
         def frames():
             for rows in zip(*idx, strict=True):
-                panels = [captions.label(s.render(i), captions.caption(s.log, i, name)) if caption else s.render(i)
-                          for s, i, name in zip(srcs, rows, labels, strict=True)]
+                panels = [_captioned(s, i, title) if caption else s.render(i)
+                          for s, i, title in zip(srcs, rows, titles, strict=True)]
                 for panel in panels[1:]:
                     panel[:, :2] = 0  # a thin divider
                 yield np.concatenate(panels, axis=1)
 
         name = recs[0].path.name if len(recs) == 1 else "comparison"
-        return _write_video(video_path, frames(), len(idx[0]), (h, len(recs) * w), fps, progress=progress,
-                            desc=f"render {name}")
+        return video.write_video(video_path, frames(), len(idx[0]), (h, len(recs) * w), fps, progress=progress,
+                                 desc=f"render {name}")
     finally:
         for s in {id(s.renderer): s for s in srcs}.values():
             s.close()
@@ -383,17 +364,16 @@ def _render(records, video_path, labels, camera, size, fps, progress, models, ca
 def still(record_path: Record | str | os.PathLike, png_path: str | os.PathLike, *,
           camera: str = DEFAULT_CAMERA, size: tuple[int, int] = DEFAULT_SIZE, step: int = -1,
           model: mujoco.MjModel | None = None, caption: bool = False) -> pathlib.Path:
-    """One frame of a record (default the last step, with the whole trail) as a PNG."""
+    """One frame of a record (default the last step, with the whole trail) as a PNG; ``caption`` as in
+    :func:`render_record`."""
     rec = _loaded(record_path)
-    w, h = check_size(size, png_path)
+    w, h = video.check_size(size, png_path)
     src = FrameSource(rec, model=model, camera=camera, size=(w, h))
     try:
         i = range(rec.n_steps)[step]
-        img = src.render(i)
+        img = _captioned(src, i, captions.run_title(rec)) if caption else src.render(i)
     except IndexError:
         raise MjsoftError(f"step {step} outside 0..{rec.n_steps - 1}", key="step") from None
     finally:
         src.close()
-    if caption:
-        img = captions.label(img, captions.caption(rec.log, i, None))
-    return _written(png_path, lambda tmp: _ffmpeg().write_image(tmp, img))
+    return video.write_image(png_path, img)

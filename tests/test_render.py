@@ -1,4 +1,5 @@
-"""Offscreen rendering of records: frame sampling, labels, videos, stills, GIFs, the CLI, model.xml.
+"""Offscreen rendering of records: frame sampling, captions and legend, framed cameras, colours, videos that
+end on the final state, stills, GIFs, the CLI, model.xml.
 
 Rendering tests skip cleanly where no offscreen OpenGL context can be made.
 """
@@ -48,13 +49,13 @@ def model():
     return mujoco.MjModel.from_xml_string(XML)
 
 
-def make_record(out, model, name="run", steps=100, dt=0.01, phase=0.0):
+def make_record(out, model, name="run", steps=100, dt=0.01, phase=0.0, task="standin"):
     """A record of a swinging two-link arm, logged as the episode runner does."""
     data = mujoco.MjData(model)
     tip_id = model.site("tip").id
     with RecordWriter(out, name) as rec:
-        rec.write_task("# stand-in task\n")
-        rec.write_params({"policy": "mfi"})
+        rec.write_task(f'# stand-in task\nname = "{task}"\n')
+        rec.write_params({"controller": "mfi"})
         rec.log.set_static(goal=[0.15, 0.0, 0.35])
         for k in range(steps):
             data.qpos[:] = [0.9 * np.sin(3 * k * dt + phase), 0.6 * np.sin(2 * k * dt)]
@@ -83,8 +84,10 @@ def read_video(path):
 def test_frame_indices_sample_the_log_in_real_time():
     t = np.arange(100) * 0.01                                  # 1 s at 100 Hz, last step 0.99 s
     idx = render.frame_indices(t, fps=10)
-    np.testing.assert_array_equal(idx, np.arange(0, 100, 10))  # frames at 0, 0.1, ... 0.9 s
+    np.testing.assert_array_equal(idx, [*range(0, 100, 10), 99])  # frames at 0, 0.1, ... 1.0 s: the last row last
     assert len(render.frame_indices(np.arange(101) * 0.01, fps=10)) == 11
+    for n, fps in ((397, 15), (2648, 15), (31, 20), (7, 3)):  # the video ends on the final logged state
+        assert render.frame_indices(np.arange(n) * 0.01, fps)[-1] == n - 1
     np.testing.assert_array_equal(render.frame_indices(np.array([0.0, 0.5]), fps=4), [0, 0, 1])
     assert render.frame_indices(np.zeros(0), 20).size == 0
 
@@ -104,6 +107,33 @@ def test_label_draws_text_in_the_corner():
     assert (frame == 128).all()  # input untouched
 
 
+def test_caption_names_task_controller_and_status(tmp_path):
+    rec = load_record(make_record(tmp_path, mujoco.MjModel.from_xml_string(XML)))
+    title = captions.run_title(rec)
+    assert title == "standin  MFI" and captions.run_title(rec, "APF") == "standin  APF"
+    assert captions.caption(rec.log, rec.n_steps - 1, title) == [title, "t =  0.99 s  reached"]
+    assert captions.caption(rec.log, 0, title)[1].endswith("running")
+    rec.metrics["task"] = "plane"  # a finished run's metrics name the task
+    assert captions.run_title(rec) == "plane  MFI"
+
+
+def test_legend_line_shows_each_colour_at_the_bottom():
+    frame = np.full((120, 200, 3), 128, np.uint8)
+    out = captions.legend(frame, render.LEGEND)
+    assert (out[:80] == 128).all() and (out[100:] != 128).any()
+    for _, rgba in render.LEGEND:
+        swatch = (255 * np.asarray(rgba[:3])).astype(np.uint8)
+        assert (out[100:] == swatch).all(axis=-1).sum() >= 9, rgba  # at least a 3x3 square of it
+
+
+def test_colours_tell_the_markers_apart():
+    mfi, apf, goal, sensed = (np.array(c[:3]) for c in (render.TRAIL_RGBA["MFI"], render.TRAIL_RGBA["APF"],
+                                                        render.GOAL_RGBA, render.SENSED_RGBA))
+    assert mfi.argmax() == 2 and apf.argmax() == 0 and goal.argmax() == 1  # blue, red, green
+    assert min(np.abs(a - b).max() for a, b in ((goal, apf), (goal, mfi), (sensed, goal), (sensed, apf),
+                                                (sensed, mfi))) > 0.5
+
+
 @needs_gl
 def test_short_render_has_the_right_frames(tmp_path, model):
     rec = make_record(tmp_path, model)
@@ -111,7 +141,7 @@ def test_short_render_has_the_right_frames(tmp_path, model):
                                  progress=False)
     assert video == tmp_path / "v.mp4"
     size, frames = read_video(video)
-    assert size == (64, 48) and len(frames) == 10
+    assert size == (64, 48) and len(frames) == 11  # 0.99 s at 10 fps: 0, 0.1, ... 1.0 s (the final state)
     assert np.abs(frames[0].astype(int) - frames[-1]).mean() > 1.0  # the arm moved
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
@@ -153,9 +183,9 @@ def test_side_by_side_holds_the_shorter_run(tmp_path, model):
     video = render.render_side_by_side(a, b, tmp_path / "cmp.mp4", size=(64, 48), fps=10,
                                        models=(model, None), progress=False)
     size, frames = read_video(video)
-    assert size == (128, 48) and len(frames) == 10
+    assert size == (128, 48) and len(frames) == 11
     right = frames[:, :, 64:].astype(int)
-    assert np.abs(right[6] - right[9]).mean() < np.abs(frames[0, :, :64].astype(int) - frames[9, :, :64]).mean()
+    assert np.abs(right[6] - right[10]).mean() < np.abs(frames[0, :, :64].astype(int) - frames[9, :, :64]).mean()
 
 
 @needs_gl
@@ -172,8 +202,8 @@ def test_still_and_gif(tmp_path, model):
 @needs_gl
 def test_bad_camera_size_or_model_is_a_user_error(tmp_path, model):
     rec = make_record(tmp_path, model)
-    with pytest.raises(MjsoftError, match="no camera 'top'.*front"):
-        render.render_record(rec, tmp_path / "v.mp4", model=model, camera="top", progress=False)
+    with pytest.raises(MjsoftError, match="no camera 'nope'.*front"):
+        render.render_record(rec, tmp_path / "v.mp4", model=model, camera="nope", progress=False)
     with pytest.raises(MjsoftError, match="even"):
         render.render_record(rec, tmp_path / "v.mp4", model=model, size=(65, 48), progress=False)
     other = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><freejoint/><geom size='.1'/>"
@@ -181,6 +211,74 @@ def test_bad_camera_size_or_model_is_a_user_error(tmp_path, model):
     with pytest.raises(MjsoftError, match="nq"):
         render.render_record(rec, tmp_path / "v.mp4", model=other, progress=False)
     assert not (tmp_path / "v.mp4").exists()
+
+
+@needs_gl
+def test_the_last_frame_is_the_final_logged_state(tmp_path, model):
+    rec = load_record(make_record(tmp_path, model))   # 0.99 s; frames every 0.1 s used to stop at row 90
+    _, frames = read_video(render.render_record(rec, tmp_path / "v.mp4", model=model, size=(128, 96), fps=10,
+                                                progress=False, caption=False))
+    src = render.FrameSource(rec, model=model, size=(128, 96))
+    try:
+        final, before = (src.render(i).astype(int) for i in (rec.n_steps - 1, 90))
+    finally:
+        src.close()
+    last = frames[-1].astype(int)
+    assert np.abs(last - final).mean() < 0.3 * np.abs(last - before).mean()
+
+
+# The stand-in with obstacles far apart round the arm: a framed view must show every one of them.
+SPREAD = XML.replace('<geom name="obstacle0"', '<geom name="obstacle1" type="sphere" pos="-.45 .35 .05" size=".03"/>'
+                     '<geom name="obstacle2" type="box" pos=".4 -.3 .6" size=".03 .03 .03"/><geom name="obstacle0"')
+
+
+def _pixel(scene: mujoco.MjvScene, point, aspect: float) -> np.ndarray:
+    """Where ``point`` appears in the rendered image, in [-1, 1]^2 (x right, y up), by MuJoCo's GL camera."""
+    cam = scene.camera[0]  # mono: the mean of the two eyes' cameras
+    forward, up = np.array(cam.forward), np.array(cam.up)
+    v = np.asarray(point) - (np.array(cam.pos) + np.array(scene.camera[1].pos)) / 2
+    depth = v @ forward
+    tan_v = cam.frustum_top / cam.frustum_near
+    return np.array([v @ np.cross(forward, up) / (depth * tan_v * aspect), v @ up / (depth * tan_v)])
+
+
+@needs_gl
+@pytest.mark.parametrize("view", ["front", "side", "top", "oblique"])
+def test_framed_views_see_every_obstacle_and_fill_the_image(tmp_path, view):
+    model = mujoco.MjModel.from_xml_string(SPREAD)
+    rec = load_record(make_record(tmp_path, model))
+    w, h = 96, 64
+    src = render.FrameSource(rec, model=model, camera=view, size=(w, h))
+    try:
+        src.render(0)  # sets the scene's GL camera
+        centres = [src.data.geom_xpos[g] for g in range(model.ngeom) if model.geom(g).name.startswith("obstacle")]
+        px = np.array([_pixel(src.renderer.scene, c, w / h) for c in centres])
+        arm_tip = _pixel(src.renderer.scene, rec.log["tip_measured"][-1], w / h)
+    finally:
+        src.close()
+    assert len(centres) == 3 and np.all(np.abs(px) < 1), px
+    assert np.all(np.abs(arm_tip) < 1)
+    spread = np.concatenate([px, arm_tip[None]])
+    assert np.ptp(spread, axis=0).max() > 0.5  # the scene spans a good part of the image, not a dot
+
+
+@needs_gl
+def test_goal_and_sensed_points_are_drawn_in_their_colours(tmp_path):
+    model = mujoco.MjModel.from_xml_string(XML)
+    rec = load_record(make_record(tmp_path, model))
+    src = render.FrameSource(rec, model=model, size=(160, 120))
+    try:
+        img = src.render(0).astype(int)  # the arm upright: the goal and the sensed point beside it, in view
+        src.log = dict(rec.log, goal=np.full(3, np.nan), sensed_valid=np.zeros_like(rec.log["sensed_valid"]))
+        model.site_rgba[model.site("goal").id, 3] = 0  # the model's own goal marker (recoloured green) off too
+        plain = src.render(0).astype(int)
+    finally:
+        src.close()
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    green, magenta = (g > r + 60) & (g > b + 60), (r > g + 60) & (b > g + 60)
+    assert green.sum() > 5 and magenta.sum() > 5
+    pr, pg, pb = plain[..., 0], plain[..., 1], plain[..., 2]
+    assert not ((pg > pr + 60) & (pg > pb + 60)).any() and not ((pr > pg + 60) & (pb > pg + 60)).any()
 
 
 def _cli(argv):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pathlib
 import time
 
-from mjsoft import render
+from mjsoft import render, video
 from mjsoft.cli.argtypes import check_output_file
 from mjsoft.errors import MjsoftError
 from mjsoft.record import load_record
@@ -38,7 +38,7 @@ def check_video_request(path, size: str, fps: float, camera: str, key: str = "--
     from mjsoft.model import CAMERAS
 
     path = check_output_file(path, key, VIDEO_SUFFIXES)
-    wh = render.check_size(parse_size(size), path)
+    wh = video.check_size(parse_size(size), path)
     check_fps(fps)
     if camera not in CAMERAS + ("free",):
         raise MjsoftError(f"no camera {camera!r}; the models have {', '.join(CAMERAS + ('free',))}", key="--camera")
