@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test lint bench media clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -26,6 +26,15 @@ bench: $(STAMP)
 	$(BIN)/mjsoft bench kinematics
 	$(BIN)/mjsoft bench model
 	$(BIN)/mjsoft bench episode
+
+# The README's GIF and still (renders/preview/) from a fresh run of scene (a), so they cannot go stale.
+MEDIA_RUN := renders/.media-run
+media: $(STAMP)
+	rm -rf $(MEDIA_RUN)
+	$(BIN)/mjsoft compare plane --seeds 1 --out $(MEDIA_RUN) --video renders/preview/plane_mfi_vs_apf.gif \
+		--size 240x180 --fps 5
+	$(BIN)/mjsoft render $(MEDIA_RUN)/compare-*/plane-mfi-* --still renders/preview/plane_mfi.png --size 480x360 --quiet
+	rm -rf $(MEDIA_RUN)
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .ruff_cache

@@ -17,7 +17,8 @@ from mjsoft import names
 # (cos el cos az, cos el sin az, sin el). The same directions as the models' cameras, tilted down a little
 # (the floor recedes: a depth cue) except "top", which looks straight down with +y up the image.
 VIEWS = {"front": (90.0, -12.0), "side": (180.0, -12.0), "top": (90.0, -90.0), "oblique": (135.0, -30.0)}
-MARGIN = 1.08            # distance beyond the tightest fit, so nothing touches the image edge
+MARGIN = 1.1             # distance beyond the tightest fit, so nothing touches the image edge
+TEXT_BANDS = 0.82        # the part of the image height kept clear of the caption (top) and legend (bottom)
 OBSTACLE_REACH = 0.5     # an obstacle counts up to this many arm-bound extents round its centre
 
 
@@ -70,18 +71,23 @@ def framed_camera(points, view: str, aspect: float, fovy: float) -> mujoco.MjvCa
     pts = np.asarray(points, float)
     tan_v = np.tan(np.radians(fovy) / 2)
     tan_h = tan_v * aspect
-    centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
-    for _ in range(3):  # fit, then move the look-at point so that the image bounds sit symmetrically
-        q = pts - centre
+    tan_v *= TEXT_BANDS
+    def fit(centre) -> float:
         # A point at depth d + q·forward is in the image when |q·right| <= depth·tan_h, |q·up| <= depth·tan_v.
-        distance = max(float(np.max(np.maximum(np.abs(q @ right) / tan_h, np.abs(q @ up) / tan_v) - q @ forward)),
-                       1e-3)
+        q = pts - centre
+        return max(float(np.max(np.maximum(np.abs(q @ right) / tan_h, np.abs(q @ up) / tan_v) - q @ forward)),
+                   1e-3)
+
+    centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
+    for _ in range(3):  # move the look-at point so that the image bounds sit symmetrically
+        q = pts - centre
+        distance = fit(centre)
         depth = distance + q @ forward
         x, y = (q @ right) / depth, (q @ up) / depth
         centre = centre + distance * (right * (x.max() + x.min()) / 2 + up * (y.max() + y.min()) / 2)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = centre
-    cam.distance = MARGIN * distance
+    cam.distance = MARGIN * fit(centre)
     cam.azimuth, cam.elevation = azimuth, elevation
     return cam

@@ -67,7 +67,7 @@ def render_cmd(args) -> int:
         outputs.append(f"{video}: {n} frames {size[0]}x{size[1]} at {args.fps:g} fps in {dt:.1f} s "
                        f"({1e3 * dt / max(n, 1):.0f} ms/frame)")
     if args.still:
-        render.still(rec, args.still, camera=args.camera, size=size, model=model)
+        render.still(rec, args.still, camera=args.camera, size=size, model=model, caption=True)
         outputs.append(str(args.still))
     if args.gif:
         render.render_record(rec, args.gif, camera=args.camera, size=(320, 240), fps=10.0, progress=not args.quiet,
@@ -88,7 +88,7 @@ def register(sub) -> None:
     p.add_argument("--camera", default=cam, help=f"camera name in the model, or 'free' (default {cam})")
     p.add_argument("--size", default=f"{w}x{h}", help=f"WxH pixels (default {w}x{h})")
     p.add_argument("--fps", type=float, default=fps, help=f"frames per second (default {fps:g})")
-    p.add_argument("--still", type=pathlib.Path, help="also write the last frame as a PNG")
+    p.add_argument("--still", type=pathlib.Path, help="also write the last frame (captioned) as a PNG")
     p.add_argument("--gif", type=pathlib.Path, help="also write a small 320x240 10 fps GIF")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=render_cmd)
