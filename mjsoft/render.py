@@ -8,8 +8,8 @@ sphere with a connector to the arm point it was sensed from); a caption names th
 and status, a legend line the markers. The named views are framed on the run (:mod:`mjsoft.framing`).
 
 Settings for a CPU-only machine (Mesa llvmpipe through EGL): reflections off, ``visual.quality.offsamples
-= 0`` (no MSAA), shadows from a small shadow map (SHADOW_SIZE: the depth cue, at a few ms a frame, where
-MuJoCo's default map costs several times that; ``mjsoft bench render`` prints the figures). ``MUJOCO_GL``
+= 0`` (no MSAA), coarser round geoms, shadows from a small map (SHADOW_SIZE: the depth cue, about 10 ms of
+CPU a 480x360 frame where MuJoCo's default map costs 40; ``mjsoft bench render`` prints the figures). ``MUJOCO_GL``
 defaults to egl, else osmesa (:mod:`mjsoft.gl`); where EGL cannot make a context at render time, OSMesa is
 tried. Files are written by :mod:`mjsoft.video`.
 """

@@ -254,12 +254,12 @@ def test_framed_views_see_every_obstacle_and_fill_the_image(tmp_path, view):
         centres = [src.data.geom_xpos[g] for g in range(model.ngeom) if model.geom(g).name.startswith("obstacle")]
         px = np.array([_pixel(src.renderer.scene, c, w / h) for c in centres])
         arm_tip = _pixel(src.renderer.scene, rec.log["tip_measured"][-1], w / h)
+        framed = np.array([_pixel(src.renderer.scene, p, w / h) for p in src.points()])
     finally:
         src.close()
     assert len(centres) == 3 and np.all(np.abs(px) < 1), px
-    assert np.all(np.abs(arm_tip) < 1)
-    spread = np.concatenate([px, arm_tip[None]])
-    assert np.ptp(spread, axis=0).max() > 0.5  # the scene spans a good part of the image, not a dot
+    assert np.all(np.abs(arm_tip) < 1) and np.all(np.abs(framed) < 1)
+    assert np.ptp(framed, axis=0).max() > 1.2  # what is framed fills most of the image: not a dot in the middle
 
 
 @needs_gl

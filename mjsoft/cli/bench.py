@@ -171,6 +171,7 @@ def episode(args) -> int:
 
 def render_frames(args) -> int:
     """Milliseconds per 480x360 frame of a plane MFI run (front view), by shadow map: the depth cue's cost."""
+    import os
     import tempfile
 
     from mjsoft import render
@@ -184,8 +185,8 @@ def render_frames(args) -> int:
         rec = load_record(path)
         rows = np.linspace(0, rec.n_steps - 1, 15 if quick else 80).astype(int)
         print(f"mjsoft bench render  (plane, MFI, {rec.n_steps} steps, {len(rows)} frames 480x360 front, "
-              f"MUJOCO_GL={render.os.environ.get('MUJOCO_GL')}; CPU = all threads of this process)")
-        print(f"{'depth cue':28}{'wall ms/frame':>14}{'CPU ms/frame':>14}")
+              f"MUJOCO_GL={os.environ.get('MUJOCO_GL')}; CPU = all threads of this process)")
+        print(f"{'depth cue':32}{'wall ms/frame':>14}{'CPU ms/frame':>14}")
         for label, size in (("none (shadows off)", 0), (f"shadows, {render.SHADOW_SIZE} px map (default)",
                                                         render.SHADOW_SIZE), ("shadows, 4096 px map", 4096)):
             src = render.FrameSource(rec, size=(480, 360), shadow_size=size)
@@ -195,7 +196,7 @@ def render_frames(args) -> int:
                 src.render(i)
             wall, cpu = (time.perf_counter() - t) / len(rows), (time.process_time() - c) / len(rows)
             src.close()
-            print(f"{label:28}{1e3 * wall:>14.1f}{1e3 * cpu:>14.1f}")
+            print(f"{label:32}{1e3 * wall:>14.1f}{1e3 * cpu:>14.1f}")
     print("target: <= 30 ms a 480x360 frame with the default depth cue (software rendering, EGL llvmpipe)")
     return 0
 
