@@ -164,8 +164,9 @@ def split(xml: str, arm_file: str, model: str) -> tuple[ET.Element, ET.Element]:
     """Split one model's MJCF into the robot (``<mujoco>`` of the arm) and the scene that includes it.
 
     The scene takes statistic, visual, textures, the materials only its elements use, and the world's floor,
-    obstacles, goal site, cameras and lights; the distance probe (mjsoft's sensor) is dropped; everything else
-    (options, the base and the rod, tendons, actuators, keyframes) is the robot's."""
+    obstacles (a moving one: its mocap body, at its start), goal site, cameras and lights; the distance probe
+    (mjsoft's sensor) is dropped; everything else (options, the base and the rod, tendons, actuators,
+    keyframes) is the robot's."""
     robot = ET.fromstring(xml)
     world = ET.Element("mujoco", model=model)
     ET.SubElement(world, "include", file=arm_file)
@@ -180,7 +181,7 @@ def split(xml: str, arm_file: str, model: str) -> tuple[ET.Element, ET.Element]:
             if el.tag == "geom" and name == names.PROBE:
                 wb.remove(el)
             elif el.tag in ("camera", "light") or (el.tag == "geom" and name != names.BASE_GEOM) or \
-                    (el.tag == "site" and name == names.GOAL):
+                    (el.tag == "site" and name == names.GOAL) or el.get("mocap") == "true":   # moving obstacles
                 wb.remove(el)
                 scene_body.append(el)
     used = {el.get("material") for el in robot.iter() if el.get("material")}

@@ -41,24 +41,30 @@ def _geom_boxes(model: mujoco.MjModel, data: mujoco.MjData, ids) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, 3))
 
 
-def scene_points(model: mujoco.MjModel, qpos_rows, tip, goal) -> np.ndarray:
+def scene_points(model: mujoco.MjModel, qpos_rows, tip, goal, mocap_rows=None) -> np.ndarray:
     """Points the framing must contain, (P, 3): the arm's geoms at the given qpos rows (first and last
     state), the logged tip path, the base, the goal, and each obstacle's box clipped to a region round its
-    centre (a wall much wider than the arm's reach would otherwise shrink the arm to a few pixels)."""
+    centre (a wall much wider than the arm's reach would otherwise shrink the arm to a few pixels); moving
+    obstacles at ``mocap_rows`` (their logged positions, one row per qpos row) too."""
     data = mujoco.MjData(model)
     arm = [g for g in range(model.ngeom) if model.geom_bodyid[g] != 0]
     obstacles = [g for g in range(model.ngeom) if (model.geom(g).name or "").startswith(names.obstacle(""))]
     pts = [np.zeros((1, 3)), np.asarray(tip, float).reshape(-1, 3)]
-    for q in qpos_rows:
+    moving = [g for g in obstacles if model.body_mocapid[model.geom_bodyid[g]] >= 0] if mocap_rows is not None else []
+    moved = []
+    for k, q in enumerate(qpos_rows):
         data.qpos[:] = q
+        if moving:
+            data.mocap_pos[:] = mocap_rows[k]
         mujoco.mj_kinematics(model, data)
         pts.append(data.geom_xpos[[g for g in arm if g not in obstacles]])
+        moved += [_geom_boxes(model, data, [g]) for g in moving]
     if np.all(np.isfinite(goal)):
         pts.append(np.asarray(goal, float)[None])
     arm_pts = np.concatenate(pts)
     arm_pts = arm_pts[np.all(np.isfinite(arm_pts), axis=1)]
     extent = OBSTACLE_REACH * max(float(np.max(np.ptp(arm_pts, axis=0))), 1e-2)
-    boxes = [_geom_boxes(model, data, [g]) for g in obstacles]
+    boxes = [_geom_boxes(model, data, [g]) for g in obstacles] + moved
     obs = [np.clip(b, b.mean(axis=0) - extent, b.mean(axis=0) + extent) for b in boxes]
     return np.concatenate([arm_pts, *obs])
 

@@ -214,8 +214,9 @@ class FrameSource:
 
     def points(self) -> np.ndarray:
         """What a framed camera must show of this record (:func:`mjsoft.framing.scene_points`)."""
+        mocap = self.log["mocap_pos"][[0, -1]] if "mocap_pos" in self.log else None
         return framing.scene_points(self.model, self.log["qpos"][[0, -1]], self.log["tip_measured"],
-                                    self.log["goal"])
+                                    self.log["goal"], mocap)
 
     def _camera(self, name, size) -> int | mujoco.MjvCamera:
         if isinstance(name, mujoco.MjvCamera):
@@ -235,7 +236,8 @@ class FrameSource:
         """The frame of log row ``i``: uint8 array (height, width, 3)."""
         m, d, log = self.model, self.data, self.log
         d.qpos[:] = log["qpos"][i]
-        d.mocap_pos[:] = log["mocap_pos"][i] if "mocap_pos" in log else d.mocap_pos    # moving obstacles
+        if "mocap_pos" in log:          # moving obstacles
+            d.mocap_pos[:] = log["mocap_pos"][i]
         # Position stages only: bodies, geoms, sites, cameras/lights, tendon paths. No dynamics.
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)

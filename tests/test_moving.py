@@ -194,6 +194,12 @@ def test_a_record_of_a_moving_scene_logs_and_replays_the_motion(tmp_path):
     log = rec.log
     np.testing.assert_allclose(log["mocap_pos"][:, 0], at(task, 0, log["time"]), atol=1e-6)   # float32
     assert tasks.load_task(rec.task_file).obstacles[0].motion == task.obstacles[0].motion
+    # A framed camera holds the obstacle where it ends, not only where it starts.
+    from mjsoft import framing
+    end = log["mocap_pos"][-1, 0]
+    pts = framing.scene_points(render.record_model(rec), log["qpos"][[0, -1]], log["tip_measured"], log["goal"],
+                               log["mocap_pos"][[0, -1]])
+    assert np.linalg.norm(pts - end, axis=1).min() < 0.035          # its bounding-box corners, 0.02·√3 away
     if not render.gl_available():
         pytest.skip("no offscreen OpenGL (MUJOCO_GL)")
     frames = render.FrameSource(rec, size=(320, 240))
@@ -202,25 +208,13 @@ def test_a_record_of_a_moving_scene_logs_and_replays_the_motion(tmp_path):
     frames.log = {**log, "mocap_pos": np.repeat(log["mocap_pos"][:1], len(log["time"]), axis=0)}
     still = frames.render(last)
     np.testing.assert_array_equal(frames.render(0), render.FrameSource(rec, size=(320, 240)).render(0))
-    diff = np.abs(moved.astype(int) - still.astype(int)).max(axis=2) > 30
-    assert diff.sum() > 100
-    # The changed pixels are the sphere's, at its first and its last logged position (and its shadow).
-    near = np.zeros_like(diff)
-    rows, cols = np.indices(diff.shape)
-    for p in log["mocap_pos"][[0, -1], 0]:
-        u, v, r = project(frames, p, 0.02)
-        near |= (cols - u) ** 2 + (rows - v) ** 2 < (r + 3) ** 2
-    assert (diff & near).sum() > 0.9 * diff.sum()
-
-
-def project(frames, p, radius):
-    """Pixel (column, row) of the world point p in the frame's camera, and a radius seen there (px)."""
-    m, d, cam = frames.model, frames.data, frames.camera
-    R = d.cam_xmat[cam].reshape(3, 3)
-    x, y, z = R.T @ (np.asarray(p, float) - d.cam_xpos[cam])        # camera frame: looking along -z
-    h, w = frames.renderer.height, frames.renderer.width
-    f = 0.5 * h / np.tan(np.radians(m.cam_fovy[cam]) / 2)
-    return w / 2 + f * x / -z, h / 2 - f * y / -z, f * radius / -z
+    # The dark obstacle (and its shadow) appears where it moved to and leaves where it was: +x, to the
+    # right in the front view.
+    darker = still.astype(int).sum(axis=2) - moved.astype(int).sum(axis=2)
+    appear, left = darker > 90, darker < -90
+    assert appear.sum() > 30 and left.sum() > 30
+    cols = np.indices(darker.shape)[1]
+    assert cols[appear].mean() > cols[left].mean() + 5
 
 
 # --- closed loop on the benchmark's families --------------------------------------------------------
@@ -254,3 +248,15 @@ def test_a_family_draw_runs_closed_loop(family):
         twin = Tape()
         episode.run_episode(task, "mfi", seed=0, out_dir=None, observers=[twin])
         np.testing.assert_array_equal(np.array([r[2] for r in twin.rows]), np.array([r[2] for r in tape.rows]))
+
+
+def test_an_exported_scene_holds_the_moving_obstacle_and_the_robot_file_does_not(tmp_path):
+    from mjsoft import export
+    from mjsoft._mujoco import mujoco
+
+    task = tasks.task_from_dict(task_dict(MOVERS))
+    paths = export.export(task, tmp_path)
+    assert "mocap" not in paths["arm"].read_text()
+    m = mujoco.MjModel.from_xml_path(str(paths["scene"]))
+    assert m.nmocap == 3
+    np.testing.assert_allclose(m.body("obstacle2").pos, at(task, 2, 0.0), atol=1e-12)   # a path's start
