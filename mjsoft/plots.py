@@ -17,6 +17,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
+from mjsoft.scene import rotation
+
 COLOURS = {"MFI": "tab:blue", "APF": "tab:red"}
 GOAL_COLOUR = "tab:green"   # as in the videos (mjsoft.render)
 OTHER_COLOURS = ("tab:purple", "tab:orange", "tab:brown")
@@ -45,20 +47,10 @@ def _scene_of(record):
         return None
 
 
-def rotation_xyz(euler) -> np.ndarray:
-    """MuJoCo's default euler convention (eulerseq "xyz", rotating axes): R = Rx(a) Ry(b) Rz(c)."""
-    a, b, c = euler
-    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
-    rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
-    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
-    rz = np.array([[cc, -sc, 0], [sc, cc, 0], [0, 0, 1]])
-    return rx @ ry @ rz
-
-
 def _draw_obstacle(ax, ob, lo, hi) -> None:
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    pos, size, rot = np.asarray(ob.position, float), np.asarray(ob.size, float), rotation_xyz(ob.euler)
+    pos, size, rot = np.asarray(ob.position, float), np.asarray(ob.size, float), rotation(ob.euler)
     if ob.shape == "box":
         if not np.any(ob.euler):  # axis-aligned: clip to the view, so a wide wall does not swamp the plot
             bmin, bmax = np.maximum(pos - size, lo), np.minimum(pos + size, hi)
@@ -96,7 +88,7 @@ def _limits(points, scene) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = points.min(axis=0), points.max(axis=0)
     pad = max(float(np.max(hi - lo)), 2e-3)
     for ob in (scene.obstacles if scene is not None else ()):
-        reach = np.abs(rotation_xyz(ob.euler)) @ _half_extent(ob)
+        reach = np.abs(rotation(ob.euler)) @ _half_extent(ob)
         pos = np.asarray(ob.position, float)
         lo = np.minimum(lo, np.maximum(pos - reach, points.min(axis=0) - pad))
         hi = np.maximum(hi, np.minimum(pos + reach, points.max(axis=0) + pad))

@@ -7,10 +7,23 @@ sees this object (it only senses closest points, see :mod:`mjsoft.sensing`).
 from __future__ import annotations
 
 import dataclasses
+import math
+
+import numpy as np
 
 SHAPES = ("box", "sphere", "capsule", "cylinder")
 # MuJoCo half-size entries each shape uses.
 SIZE_LEN = {"box": 3, "sphere": 1, "capsule": 2, "cylinder": 2}
+
+
+def rotation(euler) -> np.ndarray:
+    """MuJoCo's default euler convention (eulerseq "xyz", rotating axes): R = Rx(a) Ry(b) Rz(c)."""
+    a, b, c = euler
+    ca, sa, cb, sb, cc, sc = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(c), math.sin(c)
+    rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
+    rz = np.array([[cc, -sc, 0], [sc, cc, 0], [0, 0, 1]])
+    return rx @ ry @ rz
 
 
 @dataclasses.dataclass(frozen=True)

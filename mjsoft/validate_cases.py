@@ -162,31 +162,3 @@ def print_table(arm_name: str, rows: list[dict]) -> None:
                   f"({r['tip_error_pct_length']:.3f} %)  (ref conv {r['convergence_mm']:.3f} mm, "
                   f"{r['elements_per_segment']} el/seg)  wall mujoco {r['mujoco_wall_s']:.2f} s "
                   f"reference {r['reference_wall_s']:.1f} s", flush=True)
-
-
-def main(argv=None) -> int:
-    """``python -m mjsoft.validate_cases --arm A [--links N] [--json F]``: every case, one line each."""
-    import argparse
-    import json
-
-    from mjsoft.errors import MjsoftError
-
-    p = argparse.ArgumentParser(prog="python -m mjsoft.validate_cases", description=main.__doc__)
-    p.add_argument("--arm", default="sim3")
-    p.add_argument("--links", type=int, default=None, help="links per segment of the MuJoCo rod")
-    p.add_argument("--json", default=None, metavar="FILE")
-    args = p.parse_args(argv)
-    try:
-        rows = compare_all(args.arm, links_per_segment=args.links)
-    except MjsoftError as err:
-        print(f"error: {err}")
-        return 2
-    print_table(load_arm(args.arm).name, rows)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=1)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

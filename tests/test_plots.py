@@ -6,7 +6,7 @@ import pytest
 
 from mjsoft import plots
 from mjsoft.record import RecordWriter
-from mjsoft.scene import Obstacle, Scene
+from mjsoft.scene import Obstacle, Scene, rotation
 
 GOAL = np.array([0.1, 0.05, 0.3])
 
@@ -88,7 +88,7 @@ def test_the_3d_box_holds_the_obstacles_with_equal_aspect_and_a_full_legend():
     ax3 = fig.axes[0]
     lo = np.array([ax3.get_xlim()[0], ax3.get_ylim()[0], ax3.get_zlim()[0]])
     hi = np.array([ax3.get_xlim()[1], ax3.get_ylim()[1], ax3.get_zlim()[1]])
-    corners = plots.rotation_xyz(plate.obstacles[0].euler) @ np.diag([0.1, 0.1, 0.002])
+    corners = rotation(plate.obstacles[0].euler) @ np.diag([0.1, 0.1, 0.002])
     for signs in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3):
         c = np.array(plate.obstacles[0].position) + corners @ signs
         assert np.all(c >= lo - 1e-9) and np.all(c <= hi + 1e-9), c
@@ -117,4 +117,4 @@ def test_rotation_matches_mujoco_euler_convention():
     quat, mat = np.zeros(4), np.zeros(9)
     mujoco.mju_euler2Quat(quat, euler, "xyz")
     mujoco.mju_quat2Mat(mat, quat)
-    np.testing.assert_allclose(plots.rotation_xyz(euler), mat.reshape(3, 3), atol=1e-12)
+    np.testing.assert_allclose(rotation(euler), mat.reshape(3, 3), atol=1e-12)

@@ -15,6 +15,7 @@ from mjsoft.config import Table
 from mjsoft.episode import run_episode
 from mjsoft.errors import MjsoftError
 from mjsoft.motion import motion_from_table, sensing_noise_from_table
+from mjsoft.scene import rotation
 from mjsoft.scenes import feasibility
 
 STATIC = ("plate", "shelves", "clutter", "trap")
@@ -83,13 +84,13 @@ def test_distance_agrees_with_mujoco():
 
 def test_euler_of_inverts_mujoco_rotation():
     for angles in ((0.3, -0.4, 1.2), (-1.5707963, 1.2217305, 0.0), (2.0, 0.1, -2.5)):
-        R = feasibility.rotation(angles)
+        R = rotation(angles)
         quat = np.zeros(4)
         mujoco.mju_euler2Quat(quat, np.asarray(angles), "xyz")
         mat = np.zeros(9)
         mujoco.mju_quat2Mat(mat, quat)
         np.testing.assert_allclose(R, mat.reshape(3, 3), atol=1e-12)
-        np.testing.assert_allclose(feasibility.rotation(scenes.euler_of(R)), R, atol=1e-12)
+        np.testing.assert_allclose(rotation(scenes.euler_of(R)), R, atol=1e-12)
 
 
 @pytest.mark.parametrize("family", scenes.FAMILIES)
@@ -131,7 +132,7 @@ def _straight_path_blocked(data):
 def test_families_hold_what_they_promise(seed):
     plate = scenes.draw("plate", seed)
     assert len(plate["obstacle"]) == 1 and _straight_path_blocked(plate)
-    n = feasibility.rotation(plate["obstacle"][0]["euler"])[:, 2]
+    n = rotation(plate["obstacle"][0]["euler"])[:, 2]
     way = np.asarray(plate["goal"]["position"]) - [0, 0, 0.45]
     tilt = math.degrees(math.acos(abs(n @ way) / np.linalg.norm(way)))
     assert 5 - 1e-3 <= tilt <= 40 + 1e-3

@@ -18,20 +18,11 @@ from mjsoft import kinematics, resources
 from mjsoft.arm import load_arm
 from mjsoft.config import Table
 from mjsoft.motion import motion_from_table
+from mjsoft.scene import rotation
 
 GAP = 0.005                # m, the smallest surface-to-arm gap a feasible configuration keeps
 POINTS_PER_SEGMENT = 20    # backbone samples per segment in the distance check
 MOTION_DT = 0.1            # s, times at which a moving obstacle is checked
-
-
-def rotation(euler) -> np.ndarray:
-    """MuJoCo's default euler convention (eulerseq "xyz", rotating axes): R = Rx(a) Ry(b) Rz(c)."""
-    a, b, c = euler
-    ca, sa, cb, sb, cc, sc = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(c), math.sin(c)
-    rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
-    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
-    rz = np.array([[cc, -sc, 0], [sc, cc, 0], [0, 0, 1]])
-    return rx @ ry @ rz
 
 
 def euler_of(R: np.ndarray) -> list[float]:
