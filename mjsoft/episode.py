@@ -52,7 +52,7 @@ class EpisodeMetrics:
     """
 
     def __init__(self, arm, env_task):
-        self._q_lo, self._q_hi = arm.q_min.tolist(), arm.q_max.tolist()
+        self._q_lo, self._q_hi = arm.q_min, arm.q_max
         self._env_task = env_task
 
     def on_reset(self, ts, physics) -> None:
@@ -69,8 +69,8 @@ class EpisodeMetrics:
         contacts = clearance < 0.0
         self.collisions += int(contacts)
         self.clearance = min(self.clearance, clearance)
-        qm = ts.observation["chamber_lengths"].tolist()
-        self.violation = max(self.violation, max(max(a - x, x - b) for x, a, b in zip(qm, self._q_lo, self._q_hi)))
+        qm = ts.observation["chamber_lengths"]
+        self.violation = max(self.violation, float((self._q_lo - qm).max()), float((qm - self._q_hi).max()))
         if physics.status != "ok":
             self.code = steplog.DIVERGED
         elif self._env_task.reached_time is not None:

@@ -303,11 +303,11 @@ class SoftArmPhysics(dm_mujoco.Physics):
         plan = self._point_cache.get(key)
         if plan is None:
             seg, k, h = hermite_plan(key, self.arm.n_segments, self.links_per_segment)
-            plan = self._point_cache[key] = (self._disc[seg, k], self._disc[seg, k + 1], h)
-        s0, s1, h = plan
-        d = self._d
-        # disc z axes: the third column of xmat
-        return hermite(d.site_xpos[s0], d.site_xmat[s0][:, 2::3], d.site_xpos[s1], d.site_xmat[s1][:, 2::3], h)
+            plan = self._point_cache[key] = (np.concatenate([self._disc[seg, k], self._disc[seg, k + 1]]), h)
+        sites, h = plan
+        n, d = len(h), self._d
+        p, z = d.site_xpos[sites], d.site_xmat[sites][:, 2::3]      # disc z axes: the third column of xmat
+        return hermite(p[:n], z[:n], p[n:], z[n:], h)
 
     def backbone_point(self, section: int, xi: float) -> np.ndarray:
         """World position of the backbone point (section, xi), m, (3,)."""

@@ -39,18 +39,27 @@ class BoxBounds:
 
     def __init__(self, model: mujoco.MjModel, geoms):
         self.geoms = np.asarray(geoms, dtype=int).reshape(-1)
-        aabb = model.geom_aabb[self.geoms]
+        g = self.geoms
+        # Consecutive ids (the obstacles are): read the poses through a slice, a view, not a gather.
+        self._rows = slice(int(g[0]), int(g[-1]) + 1) if len(g) and (np.diff(g) == 1).all() else g
+        aabb = model.geom_aabb[g]
         self.centre = aabb[:, None, :3].copy()               # (G, 1, 3)
         self.half = aabb[:, None, 3:].copy()
 
+    def squared(self, data: mujoco.MjData, points: np.ndarray) -> np.ndarray:
+        """(K, 3) world points -> (G, K) squared distances, m²."""
+        rows = self._rows
+        local = (points - data.geom_xpos[rows][:, None, :]) @ data.geom_xmat[rows].reshape(-1, 3, 3)
+        local -= self.centre                                   # (G, K, 3), geom frame
+        np.abs(local, out=local)
+        local -= self.half
+        np.maximum(local, 0.0, out=local)
+        local *= local
+        return local.sum(axis=2)
+
     def __call__(self, data: mujoco.MjData, points: np.ndarray) -> np.ndarray:
         """(K, 3) world points -> (K, G) distances, m."""
-        g = self.geoms
-        rot = data.geom_xmat[g].reshape(-1, 3, 3)             # (G, 3, 3) world <- geom
-        rel = points[None, :, :] - data.geom_xpos[g][:, None, :]
-        local = np.abs(rel @ rot - self.centre) - self.half   # (G, K, 3), geom frame
-        np.maximum(local, 0.0, out=local)
-        return np.sqrt((local * local).sum(axis=2)).T
+        return np.sqrt(self.squared(data, points)).T
 
 
 class ClosestPointSensor:
@@ -82,23 +91,27 @@ class ClosestPointSensor:
         K = len(points)
         closest = np.zeros((K, 3))
         dist = np.full(K, np.inf)
+        valid = np.zeros(K)
         if not self.obstacles:
-            return closest, np.zeros(K), dist
+            return closest, valid, dist
         m, d = data.model, data
-        reach = self.cutoff + self.margin + self.probe_radius
+        probe_radius = self.probe_radius
+        reach = self.cutoff + self.margin + probe_radius
         # Only pairs that can be within reach go to mj_geomDistance (bounding-box lower bound).
-        near = (self._bounds(d, points) < reach + self.probe_radius).tolist()     # (K, G)
-        if not any(any(row) for row in near):
-            return closest, np.zeros(K), dist
+        lim = reach + probe_radius
+        near = self._bounds.squared(d, points) < lim * lim                   # (G, K)
+        if not near.any():
+            return closest, valid, dist
         xpos = d.geom_xpos[self.probe]
         saved = xpos.copy()
         fromto = self._fromto
-        margin, cutoff, offset = self.margin, self.cutoff, self.probe_radius - self.margin
+        margin, cutoff, offset = self.margin, self.cutoff, probe_radius - self.margin
         obstacles, probe = self.obstacles, self.probe
-        for k, row in enumerate(near):
+        pl = points.tolist()
+        for k, row in enumerate(near.T.tolist()):
             if not any(row):
                 continue
-            xpos[:] = points[k]
+            xpos[:] = pl[k]
             best, point = math.inf, None
             for j, hit in enumerate(row):
                 if not hit:
@@ -109,23 +122,23 @@ class ClosestPointSensor:
             if point is None or best + offset >= cutoff:
                 continue
             dist[k] = best + offset
+            valid[k] = 1.0
             if margin:
                 # The closest point of the inflated obstacle: margin closer, along the surface normal.
                 # Inside the inflated obstacle (true distance below margin) that point would lie past
                 # the query point and flip the direction: the obstacle is then reported a hair
                 # (INSIDE_DISTANCE) from the query point, in the true direction.
-                px, py, pz = points[k].tolist()
+                px, py, pz = pl[k]
                 ox, oy, oz = point[0] - px, point[1] - py, point[2] - pz     # toward the true surface
                 n = math.sqrt(ox * ox + oy * oy + oz * oz)
                 if n > 1e-12:
-                    true = best + self.probe_radius                          # signed, < 0 inside
+                    true = best + probe_radius                               # signed, < 0 inside
                     sign = 1.0 if true >= 0.0 else -1.0                      # inside: the interior is away from it
                     gap = max(true - margin, INSIDE_DISTANCE) * sign / n
                     point = [px + gap * ox, py + gap * oy, pz + gap * oz]
             closest[k] = point
         xpos[:] = saved
-        valid = np.isfinite(dist)
-        return closest, valid.astype(float), dist
+        return closest, valid, dist
 
 
 class ArmObstacles:
@@ -141,7 +154,8 @@ class ArmObstacles:
         self.obstacles = np.asarray(obstacles, dtype=int).reshape(-1)
         self._link_set, self._obstacle_set = set(self.links.tolist()), set(self.obstacles.tolist())
         self._bounds = BoxBounds(model, self.obstacles)
-        self._link_rbound = model.geom_rbound[self.links][:, None].copy()
+        self._links, self._obstacles = self.links.tolist(), self.obstacles.tolist()
+        self._link_rbound = model.geom_rbound[self.links][None, :].copy()      # (1, L)
         self._fromto = np.zeros(6)
 
     def contacts(self, data: mujoco.MjData) -> int:
@@ -159,14 +173,14 @@ class ArmObstacles:
             return math.inf
         # Pairs in the order of a lower bound (link bounding sphere to obstacle bounding box); stop once
         # the bound passes the best distance found: the exact minimum at a few mj_geomDistance calls.
-        lower = self._bounds(data, data.geom_xpos[self.links]) - self._link_rbound
-        order = np.argsort(lower, axis=None).tolist()
-        flat = lower.ravel().tolist()
-        n_obs = len(self.obstacles)
+        lower = (np.sqrt(self._bounds.squared(data, data.geom_xpos[self.links])) - self._link_rbound).ravel().tolist()
+        m, links, obstacles, n_links, fromto = data.model, self._links, self._obstacles, len(self._links), self._fromto
         best = math.inf
-        for idx in order:
-            if flat[idx] >= best:
+        for idx in sorted(range(len(lower)), key=lower.__getitem__):
+            if lower[idx] >= best:
                 break
-            g, o = self.links[idx // n_obs], self.obstacles[idx % n_obs]
-            best = min(best, mujoco.mj_geomDistance(data.model, data, int(g), int(o), DISTMAX, self._fromto))
+            o, g = divmod(idx, n_links)
+            r = mujoco.mj_geomDistance(m, data, links[g], obstacles[o], DISTMAX, fromto)
+            if r < best:
+                best = r
         return best

@@ -103,19 +103,19 @@ class Navigate(base.Task):
         if self._sensor is None:
             self._sensor = ClosestPointSensor(physics.model.ptr, physics.obstacle_geom_ids(), self.cutoff,
                                               self.margin)
-        query = np.vstack([physics.tip_position()[None], physics.body_points(self.points)])
+        query = np.concatenate((physics.tip_position()[None], physics.body_points(self.points)))
         closest, valid, dist = self._sensor.sense(physics.data.ptr, query)
         return query, closest, valid, dist
 
     def get_observation(self, physics: SoftArmPhysics):
         query, closest, valid, _ = self.sense(physics)
         obs = collections.OrderedDict()
-        obs["tip_position"] = query[0].copy()
+        obs["tip_position"] = query[0]
         obs["tip_velocity"] = physics.tip_velocity()
         obs["chamber_lengths"] = physics.chamber_lengths()
         obs["base_position"] = physics.base_position()
         obs["goal"] = np.array(self.sampled.goal, dtype=float)
-        obs["body_points"] = query[1:].copy()
+        obs["body_points"] = query[1:]
         obs["sensed_points"] = closest
         obs["sensed_valid"] = valid
         return obs
