@@ -27,6 +27,7 @@ from mjsoft.rod import hermite, hermite_plan, lengths_from_tendons
 from mjsoft.sensing import ArmObstacles
 
 QVEL_MAX = 1.0e4     # |qvel| beyond this (m/s or rad/s) is a divergence even without a MuJoCo warning
+_sum, _max = np.add.reduce, np.maximum.reduce      # the health check's reductions, without the method wrappers
 
 
 class SoftArmPhysics(dm_mujoco.Physics):
@@ -231,7 +232,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
     def _healthy(self, warn) -> bool:
         d = self._d
         # A NaN anywhere in qvel makes the max NaN and the comparison False; a bad qpos makes MuJoCo warn.
-        return warn.sum() == self._n_warn and np.abs(d.qvel).max(initial=0.0) <= QVEL_MAX
+        return _sum(warn) == self._n_warn and _max(np.abs(d.qvel), initial=0.0) <= QVEL_MAX
 
     def _save_good(self) -> None:
         d = self._d

@@ -30,6 +30,11 @@ INSIDE_DISTANCE = 1e-6   # m, where an obstacle is reported to a query point ins
 DISTMAX = 1.0            # m, search radius of mj_geomDistance in ArmObstacles.min_clearance()
 
 
+def _rows(ids: np.ndarray):
+    """Consecutive ids as a slice (reads through it are views, not gathers), else the ids."""
+    return slice(int(ids[0]), int(ids[-1]) + 1) if len(ids) and (np.diff(ids) == 1).all() else ids
+
+
 class BoxBounds:
     """Distances from points to the bounding boxes ``geom_aabb`` of some geoms, each in its geom's frame.
 
@@ -40,8 +45,7 @@ class BoxBounds:
     def __init__(self, model: mujoco.MjModel, geoms):
         self.geoms = np.asarray(geoms, dtype=int).reshape(-1)
         g = self.geoms
-        # Consecutive ids (the obstacles are): read the poses through a slice, a view, not a gather.
-        self._rows = slice(int(g[0]), int(g[-1]) + 1) if len(g) and (np.diff(g) == 1).all() else g
+        self._rows = _rows(g)
         aabb = model.geom_aabb[g]
         self.centre = aabb[:, None, :3].copy()               # (G, 1, 3)
         self.half = aabb[:, None, 3:].copy()
@@ -89,11 +93,8 @@ class ClosestPointSensor:
         """
         points = np.asarray(points, dtype=float)
         K = len(points)
-        closest = np.zeros((K, 3))
-        dist = np.full(K, np.inf)
-        valid = np.zeros(K)
         if not self.obstacles:
-            return closest, valid, dist
+            return np.zeros((K, 3)), np.zeros(K), np.full(K, np.inf)
         m, d = data.model, data
         probe_radius = self.probe_radius
         reach = self.cutoff + self.margin + probe_radius
@@ -101,7 +102,8 @@ class ClosestPointSensor:
         lim = reach + probe_radius
         near = self._bounds.squared(d, points) < lim * lim                   # (G, K)
         if not near.any():
-            return closest, valid, dist
+            return np.zeros((K, 3)), np.zeros(K), np.full(K, np.inf)
+        closest, valid, dist = np.zeros((K, 3)), np.zeros(K), np.full(K, np.inf)
         xpos = d.geom_xpos[self.probe]
         saved = xpos.copy()
         fromto = self._fromto
@@ -155,6 +157,7 @@ class ArmObstacles:
         self._link_set, self._obstacle_set = set(self.links.tolist()), set(self.obstacles.tolist())
         self._bounds = BoxBounds(model, self.obstacles)
         self._links, self._obstacles = self.links.tolist(), self.obstacles.tolist()
+        self._link_rows = _rows(self.links)
         self._link_rbound = model.geom_rbound[self.links][None, :].copy()      # (1, L)
         self._fromto = np.zeros(6)
 
@@ -173,7 +176,8 @@ class ArmObstacles:
             return math.inf
         # Pairs in the order of a lower bound (link bounding sphere to obstacle bounding box); stop once
         # the bound passes the best distance found: the exact minimum at a few mj_geomDistance calls.
-        lower = (np.sqrt(self._bounds.squared(data, data.geom_xpos[self.links])) - self._link_rbound).ravel().tolist()
+        lower = np.sqrt(self._bounds.squared(data, data.geom_xpos[self._link_rows]))      # (G, L)
+        lower = (lower - self._link_rbound).ravel().tolist()
         m, links, obstacles, n_links, fromto = data.model, self._links, self._obstacles, len(self._links), self._fromto
         best = math.inf
         for idx in sorted(range(len(lower)), key=lower.__getitem__):

@@ -69,6 +69,18 @@ def test_box_bounds_are_a_lower_bound_and_exact_for_a_box(bent_physics):
     xpos[:] = saved
 
 
+def test_box_bounds_read_consecutive_ids_through_a_slice_and_others_through_a_gather(bent_physics):
+    """Consecutive geom ids (the obstacles) are read as a view, any other order by index: same bounds."""
+    ph = bent_physics
+    m, d = ph.model.ptr, ph.data.ptr
+    mujoco.mj_kinematics(m, d)
+    ids = ph.obstacle_geom_ids()
+    fast, gathered = BoxBounds(m, ids), BoxBounds(m, ids[::-1])
+    assert isinstance(fast._rows, slice) and not isinstance(gathered._rows, slice)
+    pts = np.random.default_rng(2).uniform([-0.2, -0.2, 0.1], [0.2, 0.2, 0.55], size=(50, 3))
+    np.testing.assert_array_equal(fast(d, pts), gathered(d, pts)[:, ::-1])
+
+
 @pytest.mark.parametrize("margin", [0.0, 0.01])
 def test_pruned_sensing_equals_the_brute_force_loop(bent_physics, margin):
     ph = bent_physics

@@ -129,41 +129,49 @@ class Tape:
         return t_raw
 
 
+def _episode_and_raw(task, env) -> tuple[dict, float, float]:
+    """One closed-loop episode on ``env``: (metrics, its seconds, seconds of the same physics steps raw)."""
+    tape = Tape()
+    t0 = time.perf_counter()
+    m, _ = run_episode(task, "mfi", env=env, out_dir=None, observers=[tape])
+    t_episode = time.perf_counter() - t0
+    physics = env.physics
+    if not physics.plant.dynamic:
+        # The kinematic plant's "physics step": write joints, mj_kinematics (no dynamics to replay).
+        t1 = time.perf_counter()
+        for _ in range(m["steps"] * env._n_sub_steps):
+            physics.step()
+        return m, t_episode, time.perf_counter() - t1
+    return m, t_episode, tape.replay(physics.model.ptr, env._n_sub_steps)
+
+
 def episode(args) -> int:
-    """Closed-loop episode cost vs the raw mj_step time of the same physics steps (one run)."""
+    """Closed-loop episode cost vs the raw mj_step time of the same physics steps: the same episode
+    (seed 0) run and replayed ``repeats`` times back to back, the best of each kept (a shared machine's
+    load only ever adds time)."""
     quick = getattr(args, "quick", False)
     links = getattr(args, "links", None)      # the dynamic plants' links per segment (None: the default)
+    repeats = 1 if quick else 3
     rows = []
     for task_name, plant in (("plane", "length"), ("plane", "kinematic"), ("prototype", "pressure")):
         task = tasks.load_task(task_name).with_plant(plant)
         env = suite.make_environment(task, random=0, time_limit=2.0 if quick else 6.0,
                                      links_per_segment=links if plants.get(plant).dynamic else None)
-        tape = Tape()
-        t0 = time.perf_counter()
-        m, _ = run_episode(task, "mfi", env=env, out_dir=None, observers=[tape])
-        t_episode = time.perf_counter() - t0
-        n_sub = env._n_sub_steps
-        n_phys = m["steps"] * n_sub
-        physics = env.physics
-        if not physics.plant.dynamic:
-            # The kinematic plant's "physics step": write joints, mj_kinematics (no dynamics to replay).
-            t1 = time.perf_counter()
-            for _ in range(n_phys):
-                physics.step()
-            t_raw = time.perf_counter() - t1
-        else:
-            t_raw = tape.replay(physics.model.ptr, n_sub)
-        rows.append((task_name, plant, m["steps"], n_phys, t_episode, t_raw, m["controller_us_per_step"]))
+        runs = [_episode_and_raw(task, env) for _ in range(repeats)]
+        m = runs[0][0]
+        t_episode, t_raw = min(r[1] for r in runs), min(r[2] for r in runs)
+        us = min(r[0]["controller_us_per_step"] for r in runs)
+        rows.append((task.arm.name, task_name, plant, m["steps"], m["steps"] * env._n_sub_steps, t_episode, t_raw,
+                     us, m["steps"] * task.control_dt))
     print("mjsoft bench episode  (MFI, one core; episode = env.step + policy + metrics; raw = bare mj_step "
-          f"replay of the same steps; links per segment: {links or 'default'})")
-    print(f"{'task':10}{'plant':10}{'ctrl steps':>11}{'phys steps':>11}{'episode s':>10}{'mj_step s':>10}"
+          f"replay of the same steps; best of {repeats}; links per segment: {links or 'default'})")
+    print(f"{'arm':7}{'task':10}{'plant':10}{'ctrl steps':>11}{'phys steps':>11}{'episode s':>10}{'mj_step s':>10}"
           f"{'ratio':>7}   per control step, us: {'raw':>6}{'policy':>7}{'rest':>6}{'x real time':>12}")
-    for name, plant, n, nphys, te, tr, us in rows:
-        sim_t = n * tasks.load_task(name).control_dt
+    for arm, name, plant, n, nphys, te, tr, us, sim_t in rows:
         raw_us = 1e6 * tr / n
         rest_us = 1e6 * te / n - raw_us - us
-        print(f"{name:10}{plant:10}{n:>11}{nphys:>11}{te:>10.2f}{tr:>10.2f}{te / tr:>7.2f}   {'':21}{raw_us:>6.0f}"
-              f"{us:>7.0f}{rest_us:>6.0f}{sim_t / te:>12.1f}")
+        print(f"{arm:7}{name:10}{plant:10}{n:>11}{nphys:>11}{te:>10.2f}{tr:>10.2f}{te / tr:>7.2f}   {'':21}"
+              f"{raw_us:>6.0f}{us:>7.0f}{rest_us:>6.0f}{sim_t / te:>12.1f}")
     print("rest = environment (observation, sensing, health checks) and the episode's metrics")
     print("target: episode <= 2.0 x raw mj_step time of the same physics steps (sim3, length plant)")
     return 0
