@@ -103,7 +103,7 @@ class ClosestPointSensor:
         near = self._bounds.squared(d, points) < lim * lim                   # (G, K)
         if not near.any():
             return np.zeros((K, 3)), np.zeros(K), np.full(K, np.inf)
-        closest, valid, dist = np.zeros((K, 3)), np.zeros(K), np.full(K, np.inf)
+        closest, valid, dist = [0.0] * (3 * K), [0.0] * K, [math.inf] * K     # filled as lists, one array each
         xpos = d.geom_xpos[self.probe]
         saved = xpos.copy()
         fromto = self._fromto
@@ -113,7 +113,7 @@ class ClosestPointSensor:
         for k, row in enumerate(near.T.tolist()):
             if not any(row):
                 continue
-            xpos[:] = pl[k]
+            xpos[:] = points[k]
             best, point = math.inf, None
             for j, hit in enumerate(row):
                 if not hit:
@@ -138,9 +138,9 @@ class ClosestPointSensor:
                     sign = 1.0 if true >= 0.0 else -1.0                      # inside: the interior is away from it
                     gap = max(true - margin, INSIDE_DISTANCE) * sign / n
                     point = [px + gap * ox, py + gap * oy, pz + gap * oz]
-            closest[k] = point
+            closest[3 * k:3 * k + 3] = point
         xpos[:] = saved
-        return closest, valid, dist
+        return np.array(closest).reshape(K, 3), np.array(valid), np.array(dist)
 
 
 class ArmObstacles:
