@@ -13,7 +13,6 @@ import contextlib
 import dataclasses
 import math
 import pathlib
-import sys
 import time
 
 import numpy as np
@@ -208,16 +207,17 @@ def summary_line(m: dict) -> str:
 
 # --- compare ----------------------------------------------------------------------------------------
 def compare(task: tasks.Task, seeds: int = 20, *, first_seed: int = 0, plant: str | None = None,
-            out_dir="renders", progress: bool = True, log: str | None = None) -> tuple[dict, pathlib.Path]:
-    """MFI and APF on the seeds ``first_seed .. first_seed + seeds - 1``.
+            out_dir="renders", progress: bool = True, log: str | None = None, workers=1,
+            executor: str = "process", address: str | None = None) -> tuple[dict, pathlib.Path]:
+    """MFI and APF on the seeds ``first_seed .. first_seed + seeds - 1``, as a sweep (:mod:`mjsoft.sweep`).
 
     ``log`` is each record's level (:data:`LOG_LEVELS`); None: "full" for the first seed (what the plots
-    and videos are made from) and "summary" for the others. Returns (summary dict, compare folder; None
-    with ``log="none"``: nothing is written).
+    and videos are made from) and "summary" for the others. ``workers``, ``executor``, ``address``: as in
+    :func:`mjsoft.sweep.run_sweep` (the metrics do not depend on them). Returns (summary dict, compare
+    folder; None with ``log="none"``: nothing is written). Ctrl-C or SIGTERM stops the sweep: the summary
+    then covers the finished episodes and has ``interrupted`` (the signal's name).
     """
-    from tqdm import tqdm
-
-    from mjsoft import suite
+    from mjsoft import sweep
 
     for key, v, lo in (("seeds", seeds, 1), ("first-seed", first_seed, 0)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
@@ -226,25 +226,28 @@ def compare(task: tasks.Task, seeds: int = 20, *, first_seed: int = 0, plant: st
         raise MjsoftError(f"the last seed {first_seed + seeds - 1} is above 2**31 - 1", key="seeds")
     task = task.with_plant(plant)
     folder = None if log == "none" else pathlib.Path(out_dir) / record.default_name("compare", task.name, task.plant)
+    jobs = [sweep.Job(task, c, task.plant, seed, {
+        "out": None if folder is None else str(folder), "log": log or ("full" if seed == first_seed else "summary"),
+        "name": record_name(task.name, c, task.plant, seed, stamp=False)})
+        for seed in range(first_seed, first_seed + seeds) for c in CONTROLLERS]
+    interrupted = None
+    try:
+        results = sweep.run_sweep(jobs, workers=workers, executor=executor, address=address, progress=progress,
+                                  desc=f"compare {task.name} ({task.plant})")
+    except sweep.SweepInterrupted as stop:
+        results, interrupted = stop.results, stop.signal
+        jobs = [jobs[i] for i, _ in stop.done]
     runs: dict[str, list] = {c: [] for c in CONTROLLERS}
-    env = suite.make_environment(task, random=first_seed)
-    bar = tqdm(total=2 * seeds, desc=f"compare {task.name} ({task.plant})", unit="run", disable=not progress,
-               file=sys.stderr)
-    paths: dict[str, pathlib.Path | None] = {}
-    for seed in range(first_seed, first_seed + seeds):
-        for c in CONTROLLERS:
-            level = log or ("full" if seed == first_seed else "summary")
-            m, path = run_episode(task, c, seed=seed, env=env, out_dir=folder, log=level,
-                                  name=record_name(task.name, c, task.plant, seed, stamp=False))
-            runs[c].append(m)
-            if seed == first_seed and level == "full":
-                paths[c] = path
-            bar.set_postfix_str(f"{c} seed {seed}: {m['status']}")
-            bar.update()
-    bar.close()
-    table = {c: _aggregate(runs[c]) for c in CONTROLLERS}
+    paths: dict[str, str] = {}
+    for job, m in zip(jobs, results):
+        if job.seed == first_seed and job.options["log"] == "full" and m["record"] is not None:
+            paths[job.controller] = m["record"]
+        runs[job.controller].append({k: v for k, v in m.items() if k != "record"})
+    table = {c: _aggregate(runs[c]) for c in CONTROLLERS if runs[c]}
     summary = {"task": task.name, "plant": task.plant, "seeds": seeds, "first_seed": first_seed, "table": table,
-               "runs": runs, "records": {c: str(p) for c, p in paths.items() if p is not None}}
+               "runs": runs, "records": paths}
+    if interrupted:
+        summary["interrupted"] = interrupted
     if folder is not None:
         record.write_json(folder / "compare.json", summary)
     return summary, folder
@@ -270,7 +273,9 @@ def _aggregate(ms: list[dict]) -> dict:
 def format_table(summary: dict) -> str:
     last = summary.get("first_seed", 0) + summary["seeds"] - 1
     rows = [f"{summary['task']} ({summary['plant']} plant), {summary['seeds']} seeds "
-            f"({summary.get('first_seed', 0)}..{last})",
+            f"({summary.get('first_seed', 0)}..{last})" + (f"; interrupted ({summary['interrupted']}): "
+                                                          f"{sum(map(len, summary['runs'].values()))} runs finished"
+                                                          if summary.get("interrupted") else ""),
             f"{'':6}{'success':>9}{'reached':>9}{'median t':>10}{'path':>9}{'min clear':>11}"
             f"{'collisions':>12}{'final err':>11}  statuses"]
     for c, a in summary["table"].items():

@@ -23,9 +23,11 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import dataclasses
+import hashlib
 import json
 import multiprocessing
 import os
+import pickle
 import signal
 import sys
 import threading
@@ -42,20 +44,22 @@ _CACHE_SIZE = 8        # models kept per process (a sweep over more tasks rebuil
 
 @dataclasses.dataclass(frozen=True)
 class Job:
-    """One episode: a shipped task name, a task TOML path or a task dict (the TOML's tables), the
-    controller ("mfi" | "apf"), the plant (None: the task's), the seed, and options:
-    ``duration`` (s, overrides the task's), ``links_per_segment``, ``out`` (folder for the record;
-    on a cluster a folder every node shares; None or absent: no record), ``name`` (the record
-    folder's name; default ``<UTC time>_<task>_<controller>_<plant>_seed<seed>``)."""
+    """One episode: a shipped task name, a task TOML path, a task dict (the TOML's tables) or a
+    :class:`mjsoft.tasks.Task`, the controller ("mfi" | "apf"), the plant (None: the task's), the
+    seed, and options: ``duration`` (s, overrides the task's), ``links_per_segment``, ``out`` (folder
+    for the record; on a cluster a folder every node shares; None or absent: no record), ``log``
+    (the record's level, :data:`mjsoft.episode.LOG_LEVELS`; default "full"), ``name`` (the record
+    folder's name; default :func:`mjsoft.episode.record_name`: task, controller, plant, seed, time)."""
 
-    task: str | dict
+    task: Any
     controller: str = "mfi"
     plant: str | None = None
     seed: int = 0
     options: dict = dataclasses.field(default_factory=dict)
 
     def __str__(self) -> str:
-        name = self.task.get("name", "task dict") if isinstance(self.task, dict) else self.task
+        name = self.task.get("name", "task dict") if isinstance(self.task, dict) else getattr(self.task, "name",
+                                                                                                 self.task)
         return f"{name} {self.controller} plant={self.plant or 'task'} seed={self.seed}"
 
 
@@ -92,14 +96,18 @@ def worker_cache(key, build):
     return value
 
 
-def _task_key(task) -> str:
-    return json.dumps(task, sort_keys=True, default=str) if isinstance(task, dict) else str(task)
+def cache_key(task) -> str:
+    """A stable key for a task (name, path, dict or object) within one sweep: a path, JSON or a digest."""
+    if isinstance(task, dict):
+        return json.dumps(task, sort_keys=True, default=str)
+    return str(task) if isinstance(task, (str, os.PathLike)) else hashlib.sha1(pickle.dumps(task)).hexdigest()
 
 
 def _build(job: Job):
     from mjsoft import suite, tasks
 
-    task = tasks.task_from_dict(job.task) if isinstance(job.task, dict) else tasks.load_task(job.task)
+    task = job.task if isinstance(job.task, tasks.Task) else \
+        tasks.task_from_dict(job.task) if isinstance(job.task, dict) else tasks.load_task(job.task)
     task = task.with_plant(job.plant)
     if job.options.get("duration") is not None:
         task = dataclasses.replace(task, duration=float(job.options["duration"]))
@@ -109,13 +117,13 @@ def _build(job: Job):
 def run_job(job: Job) -> dict:
     """Run one :class:`Job` on this process's cached environment; its metrics, with ``record`` (the
     record folder, or None)."""
-    from mjsoft import episode, record
+    from mjsoft import episode
 
-    key = (_task_key(job.task), job.plant, job.options.get("duration"), job.options.get("links_per_segment"))
+    key = (cache_key(job.task), job.plant, job.options.get("duration"), job.options.get("links_per_segment"))
     task, env = worker_cache(key, lambda: _build(job))
-    out = job.options.get("out")
-    name = job.options.get("name") or record.default_name(task.name, f"{job.controller}_{task.plant}_seed{job.seed}")
-    m, path = episode.run_episode(task, job.controller, seed=job.seed, env=env, out_dir=out, name=name)
+    name = job.options.get("name") or episode.record_name(task.name, job.controller, task.plant, job.seed)
+    m, path = episode.run_episode(task, job.controller, seed=job.seed, env=env, out_dir=job.options.get("out"),
+                                  name=name, log=job.options.get("log", "full"))
     return {**m, "record": None if path is None else str(path)}
 
 

@@ -13,6 +13,7 @@ is reported as unsettled (and still compared).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -63,10 +64,63 @@ def _max_bend(arm, q) -> float:
     return float(np.max(np.hypot(u, v)))
 
 
+@dataclasses.dataclass(frozen=True)
+class Sample:
+    """One validation sample for a sweep worker: the physics' build arguments, the sample's index and
+    its command q."""
+
+    setup: tuple          # (arm, plant, links per segment, gravity, pressure map, timestep): clear_physics'
+    index: int
+    q: tuple
+    keep_shape: bool = False
+
+    def __str__(self) -> str:
+        return f"sample {self.index}"
+
+
+def sample_job(job: Sample) -> dict:
+    """:func:`measure` one :class:`Sample` on this process's cached physics (:func:`mjsoft.sweep.worker_cache`)."""
+    from mjsoft import sweep
+
+    physics = sweep.worker_cache(("validate", sweep.cache_key(job.setup)), lambda: clear_physics(*job.setup))
+    return measure(physics, job.setup[1], np.asarray(job.q), job.keep_shape)
+
+
+def measure(physics, plant: str, q, keep_shape: bool = False) -> dict:
+    """One sample: from the straight rod at rest, command ``q``, run to steady state, compare with the
+    kinematics. Per-sample errors (m), the steady time (s), the end state and, for plots, the shapes."""
+    arm = physics.arm
+    body = kinematics.active_points(arm, 3)
+    ends = [(i, 1.0) for i in range(1, arm.n_segments + 1)]
+    reachable = None        # pressure plant: the map's pressures lie within [0, pressure_max]
+    if plant == "pressure":
+        p = physics.pressure_map.pressure(q)
+        reachable = bool(np.all(p >= 0.0) and np.all(p <= arm.pressure_max))
+    physics.reset()
+    physics.set_command(np.concatenate([physics.base_position(), q]) if arm.planar else q)
+    if plant == "kinematic":
+        physics.step()
+        ok, t = True, physics.model.opt.timestep
+    else:
+        ok, t = settle(physics)
+    tip_ref = kinematics.point_transform(arm, q)[:3, 3]
+    ref_b, _ = kinematics.points_and_jacobians(arm, q, body + ends)
+    e = np.linalg.norm(physics.body_points(body + ends) - ref_b, axis=1)
+    out = {"state": "diverged" if physics.status != "ok" else "ok" if ok else "unsettled", "steady_time": t,
+           "tip": float(np.linalg.norm(physics.tip_position() - tip_ref)), "body": float(e[: len(body)].max()),
+           "segment_ends": e[len(body):].tolist(), "chamber": float(np.abs(physics.chamber_lengths() - q).max()),
+           "bend": _max_bend(arm, q), "reachable": reachable, "shape": None}
+    if keep_shape:
+        xs = [(i, x) for i in range(1, arm.n_segments + 1) for x in np.linspace(0, 1, 21)]
+        out["shape"] = {"q": q.tolist(), "rod": physics.disc_positions().reshape(-1, 3).tolist(),
+                        "kinematics": kinematics.points_and_jacobians(arm, q, xs)[0].tolist()}
+    return out
+
+
 def run_validation(arm, plant: str = "length", gravity: bool = False, samples: int = 50, seed: int = 0,
                    links_per_segment: int | None = None, pressure_map: str = "calibrated", *,
                    timestep: float | None = None, progress: bool = False, physics=None,
-                   keep_shapes: int = 0) -> dict:
+                   keep_shapes: int = 0, workers=1, executor: str = "process", address: str | None = None) -> dict:
     """Compare the plant's steady shapes with the modal kinematics over seeded random commands.
 
     Args:
@@ -77,60 +131,42 @@ def run_validation(arm, plant: str = "length", gravity: bool = False, samples: i
         pressure_map: "calibrated" | "paper" (pressure plant only).
         progress: show a tqdm bar.  physics: reuse a built :class:`SoftArmPhysics` (must match).
         keep_shapes: keep rod and kinematic backbones of the first ``keep_shapes`` samples (for plots).
+        workers, executor, address: split the samples over a sweep (:func:`mjsoft.sweep.run_sweep`); the
+            commands are drawn here, so every sample's numbers equal the serial run's.
     Returns:
         The JSON-ready dict (errors in mm and in % of the arm's rest length, per segment, steady times).
+        Ctrl-C or SIGTERM in a sweep: the finished samples, with ``interrupted`` (the signal's name).
     """
+    from mjsoft import sweep
     from mjsoft.model import links_or_default
 
     arm = load_arm(arm)
     n_links = links_or_default(links_per_segment, plant)
+    setup = (arm, plant, n_links, gravity, pressure_map, timestep)
     if physics is None:
-        physics = clear_physics(arm, plant, n_links, gravity, pressure_map, timestep)
-    arm = physics.arm
+        physics = clear_physics(*setup)
     rng = np.random.default_rng(seed)
+    jobs = [Sample(setup, s, tuple(rng.uniform(physics.arm.q_min, physics.arm.q_max)), s < keep_shapes)
+            for s in range(samples)]
+    arm = physics.arm
     total = arm.total_length
-    body = kinematics.active_points(arm, 3)
-    ends = [(i, 1.0) for i in range(1, arm.n_segments + 1)]
-    tip_err, body_err, seg_err, chamber_err, bends, steady_t = [], [], [], [], [], []
-    unsettled, diverged = 0, 0
-    reachable = []          # pressure plant: the map's pressures lie within [0, pressure_max]
-    shapes = []
+    local = executor == "process" and workers in (None, 1)
     wall0 = time.perf_counter()
-    it = range(samples)
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(it, desc=f"validate {arm.name} {plant}", unit="sample")
-    for s in it:
-        q = rng.uniform(arm.q_min, arm.q_max)
-        if plant == "pressure":
-            p = physics.pressure_map.pressure(q)
-            reachable.append(bool(np.all(p >= 0.0) and np.all(p <= arm.pressure_max)))
-        physics.reset()
-        physics.set_command(np.concatenate([physics.base_position(), q]) if arm.planar else q)
-        if plant == "kinematic":
-            physics.step()
-            ok, t = True, physics.model.opt.timestep
-        else:
-            ok, t = settle(physics)
-        if physics.status != "ok":
-            diverged += 1
-        elif not ok:
-            unsettled += 1
-        steady_t.append(t)
-        tip_ref = kinematics.point_transform(arm, q)[:3, 3]
-        tip_err.append(np.linalg.norm(physics.tip_position() - tip_ref))
-        ref_b, _ = kinematics.points_and_jacobians(arm, q, body + ends)
-        got = physics.body_points(body + ends)
-        e = np.linalg.norm(got - ref_b, axis=1)
-        body_err.append(e[: len(body)].max())
-        seg_err.append(e[len(body):])
-        chamber_err.append(np.abs(physics.chamber_lengths() - q).max())
-        bends.append(_max_bend(arm, q))
-        if s < keep_shapes:
-            xs = [(i, x) for i in range(1, arm.n_segments + 1) for x in np.linspace(0, 1, 21)]
-            shapes.append({"q": q.tolist(), "rod": physics.disc_positions().reshape(-1, 3).tolist(),
-                           "kinematics": kinematics.points_and_jacobians(arm, q, xs)[0].tolist()})
+    interrupted = None
+    try:
+        rows = sweep.run_sweep(jobs, (lambda j: measure(physics, plant, np.asarray(j.q), j.keep_shape)) if local
+                               else sample_job, workers=1 if local else workers, executor=executor, address=address,
+                               progress=progress, desc=f"validate {arm.name} {plant}")
+    except sweep.SweepInterrupted as stop:
+        if not stop.done:
+            raise
+        rows, interrupted = stop.results, stop.signal
+    tip_err, body_err = [r["tip"] for r in rows], [r["body"] for r in rows]
+    seg_err, chamber_err = [r["segment_ends"] for r in rows], [r["chamber"] for r in rows]
+    bends, steady_t = [r["bend"] for r in rows], [r["steady_time"] for r in rows]
+    unsettled, diverged = (sum(r["state"] == s for r in rows) for s in ("unsettled", "diverged"))
+    reachable = [r["reachable"] for r in rows if r["reachable"] is not None]
+    shapes = [r["shape"] for r in rows if r["shape"] is not None]
     wall = time.perf_counter() - wall0
     tip_mm = np.array(tip_err) * 1e3
     body_mm = np.array(body_err) * 1e3
@@ -159,7 +195,9 @@ def run_validation(arm, plant: str = "length", gravity: bool = False, samples: i
         if ok.any():
             out["tip_error_mm_unclipped"] = _stats(tip_mm[ok])
             out["tip_error_pct_length_unclipped"] = _stats(tip_mm[ok] / (10.0 * total))
-    if gravity:
+    if interrupted:
+        out["interrupted"], out["finished"] = interrupted, len(rows)
+    elif gravity:
         out["sag"] = _sag(arm, plant, n_links, pressure_map, timestep)
     if shapes:
         out["shapes"] = shapes

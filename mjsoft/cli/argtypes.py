@@ -72,3 +72,27 @@ def check_output_file(path: str | os.PathLike, key: str, suffixes: tuple[str, ..
     except OSError as err:
         raise MjsoftError(f"cannot write into {str(parent)!r} ({err.strerror})", key=key) from None
     return path
+
+
+def workers(text: str):
+    """``auto`` (one per core) or an integer >= 1: the worker processes of a sweep."""
+    return text if text == "auto" else _integer(text, 1, None, "a positive integer or 'auto'")
+
+
+def add_sweep_arguments(p) -> None:
+    """``--workers``, ``--executor``, ``--address``: how a sweep runs (:func:`mjsoft.sweep.run_sweep`)."""
+    p.add_argument("--workers", type=workers, default=None, metavar="N|auto",
+                   help="worker processes (default 1: this process; auto: one per core); with Ray, the most "
+                   "tasks in flight (default: as many as the cluster runs)")
+    p.add_argument("--executor", choices=("process", "ray"), default="process",
+                   help="process: a pool on this machine; ray: Ray tasks (pip install 'mjsoft[ray]')")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="the Ray cluster to join (with --executor ray; default a local Ray)")
+
+
+def sweep_options(args) -> dict:
+    """The sweep arguments as :func:`mjsoft.sweep.run_sweep` keywords (``--address`` needs Ray)."""
+    if args.address is not None and args.executor != "ray":
+        raise MjsoftError("needs --executor ray", key="--address")
+    workers = args.workers if args.workers is not None else None if args.executor == "ray" else 1
+    return {"workers": workers, "executor": args.executor, "address": args.address}

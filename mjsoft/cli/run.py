@@ -74,9 +74,14 @@ def compare(args) -> int:
     task = tasks.load_task(args.task)
     _check_outputs(args, (None, "full"))
     summary, folder = episode.compare(task, args.seeds, first_seed=args.first_seed, plant=args.plant,
-                                      out_dir=args.out, log=args.log)
+                                      out_dir=args.out, log=args.log, **argtypes.sweep_options(args))
+    if "interrupted" in summary:   # the finished episodes' table; no plot or video
+        print(episode.format_table(summary) if summary["table"] else "no episode finished")
+        if folder is not None:
+            print(f"records: {folder}")
+        return 130
     print(episode.format_table(summary))
-    recs = summary["records"]
+    recs = {c: r for c, r in summary["records"].items() if pathlib.Path(r).is_dir()}   # (Ray: on this node)
     if len(recs) == 2:      # the first seed's full records: the plot and the video
         figs = plots.plot_comparison({"MFI": recs["mfi"], "APF": recs["apf"]}, folder / "comparison",
                                      title=f"{task.name} ({summary['plant']} plant), seed {args.first_seed}")
@@ -95,7 +100,8 @@ def compare(args) -> int:
 def demo(args) -> int:
     """The README's main job: scene (a), MFI against APF, table + Fig. 4-style plot + side-by-side video."""
     out = pathlib.Path(args.out)
-    ns = argparse.Namespace(task="plane", seeds=args.seeds, first_seed=0, plant=None, out=str(out),
+    ns = argparse.Namespace(task="plane", seeds=args.seeds, first_seed=0, plant=None, out=str(out), workers=None,
+                            executor="process", address=None,
                             json=str(out / "demo.json"), log=None, video=str(out / "demo_plane_mfi_vs_apf.mp4"),
                             camera="front", size="480x360", fps=15)
     return compare(ns)
@@ -129,6 +135,7 @@ def register(sub) -> None:
     p.add_argument("--log", choices=episode.LOG_LEVELS, default=None,
                    help=f"what each record keeps ({levels}); default full for the first seed (the plot and "
                    "video are made from it), summary for the others")
+    argtypes.add_sweep_arguments(p)
     p.set_defaults(func=compare)
     p = sub.add_parser("demo", help="scene (a): MFI vs APF table, Fig. 4-style plot and side-by-side video")
     p.add_argument("--seeds", type=argtypes.positive_int, default=5)

@@ -43,7 +43,7 @@ def validate_cmd(args) -> int:
     arm = load_arm(args.arm)
     r = validate.run_validation(arm, plant=args.plant, gravity=args.gravity == "on", samples=args.samples,
                                 seed=args.seed, links_per_segment=args.links, pressure_map=args.pressure_map,
-                                progress=True, keep_shapes=4 if args.plot else 0)
+                                progress=True, keep_shapes=4 if args.plot else 0, **argtypes.sweep_options(args))
     _print_summary(r)
     if args.plot:
         plots.plot_validation(r, args.plot)
@@ -53,6 +53,9 @@ def validate_cmd(args) -> int:
         with open(args.json, "w") as f:
             json.dump(r, f, indent=1)
         print(f"  json: {args.json}")
+    if "interrupted" in r:
+        print(f"  interrupted ({r['interrupted']}): {r['finished']} of {r['samples']} samples finished")
+        return 130
     return 0
 
 
@@ -68,4 +71,5 @@ def register(sub) -> None:
     p.add_argument("--pressure-map", default="calibrated", choices=("calibrated", "paper"))
     p.add_argument("--json", default=None, metavar="FILE")
     p.add_argument("--plot", default=None, metavar="FILE", help="PNG")
+    argtypes.add_sweep_arguments(p)
     p.set_defaults(func=validate_cmd)
