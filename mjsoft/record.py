@@ -13,8 +13,9 @@ A record folder holds (layout and array shapes: renders/README.md)::
 Atomicity: :class:`RecordWriter` writes into a hidden temporary sibling folder, every file itself to a
 temporary name then ``os.replace``; on success the folder is renamed to its final name. An exception or
 Ctrl-C inside the ``with`` block leaves ``<name>.partial`` with ``metrics.json`` status "interrupted". A
-killed process can only leave the hidden ``.<name>.tmp-<pid>-*`` folder, which the next record written
-to the same folder removes once that process no longer runs.
+killed process can only leave the hidden ``.<name>.tmp-<host>-<pid>-*`` folder, which the next record
+written to the same folder on the same host removes once that process no longer runs (on a folder that
+several machines share, each removes only its own).
 """
 
 from __future__ import annotations
@@ -142,7 +143,7 @@ class RecordWriter:
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             remove_stale_temporaries(self.out_dir)
-            self._tmp = pathlib.Path(tempfile.mkdtemp(prefix=f".{self.name}.tmp-{os.getpid()}-",
+            self._tmp = pathlib.Path(tempfile.mkdtemp(prefix=f".{self.name}.tmp-{_host()}-{os.getpid()}-",
                                                       dir=self.out_dir))
             umask = os.umask(0)
             os.umask(umask)
@@ -318,20 +319,25 @@ def load_record(path: str | os.PathLike, *, steps: bool = True) -> Record:
                   metrics=metrics)
 
 
-_STALE = re.compile(r"^\..+\.tmp-(\d+)-")
+_STALE = re.compile(r"^\..+\.tmp-([A-Za-z0-9_]+)-(\d+)-")
+
+
+def _host() -> str:
+    """This machine's name, with no ``-`` (the temporary folder's name splits at them)."""
+    return re.sub(r"[^A-Za-z0-9]", "_", platform.node()) or "host"
 
 
 def remove_stale_temporaries(out_dir: str | os.PathLike) -> list[pathlib.Path]:
-    """Delete the hidden ``.<name>.tmp-<pid>-*`` folders left in ``out_dir`` by killed runs (their
-    process no longer runs; a running writer's folder is kept); returns what was removed.
-    :class:`RecordWriter` calls it on entry."""
+    """Delete the hidden ``.<name>.tmp-<host>-<pid>-*`` folders left in ``out_dir`` by killed runs on this
+    host (their process no longer runs; a running writer's folder, and another host's, are kept);
+    returns what was removed. :class:`RecordWriter` calls it on entry."""
     removed = []
     for p in pathlib.Path(out_dir).glob(".*.tmp-*"):
         m = _STALE.match(p.name)
-        if m is None or not p.is_dir() or int(m.group(1)) == os.getpid():
+        if m is None or not p.is_dir() or m.group(1) != _host() or int(m.group(2)) == os.getpid():
             continue
         try:
-            os.kill(int(m.group(1)), 0)
+            os.kill(int(m.group(2)), 0)
             continue                 # the writer still runs
         except ProcessLookupError:
             pass

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from mjsoft import record
 from mjsoft.errors import MjsoftError
 from mjsoft.record import REQUIRED_FILES, RecordWriter, default_name, load_record, remove_stale_temporaries, versions
 from mjsoft.steplog import LOG_FIELDS, StepLog
@@ -147,10 +148,13 @@ def test_stale_temporaries_are_hidden_and_removable(tmp_path):
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True, check=True)
     dead_pid = int(dead.stdout)
-    (tmp_path / f".run.tmp-{dead_pid}-abc").mkdir()
-    (tmp_path / f".live.tmp-{os.getpid()}-xyz").mkdir()         # a writer that still runs: kept
-    assert [p.name for p in remove_stale_temporaries(tmp_path)] == [f".run.tmp-{dead_pid}-abc"]
-    assert [p.name for p in tmp_path.iterdir()] == [f".live.tmp-{os.getpid()}-xyz"]
+    host = record._host()
+    (tmp_path / f".run.tmp-{host}-{dead_pid}-abc").mkdir()
+    (tmp_path / f".live.tmp-{host}-{os.getpid()}-xyz").mkdir()      # a writer that still runs: kept
+    (tmp_path / f".other.tmp-{host}x-{dead_pid}-abc").mkdir()       # another host's (a shared folder): kept
+    assert [p.name for p in remove_stale_temporaries(tmp_path)] == [f".run.tmp-{host}-{dead_pid}-abc"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f".live.tmp-{host}-{os.getpid()}-xyz",
+                                                           f".other.tmp-{host}x-{dead_pid}-abc"]
 
 
 def test_a_new_record_sweeps_leftovers_of_killed_runs(tmp_path):
