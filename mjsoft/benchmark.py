@@ -1,8 +1,9 @@
 """Benchmark statistics: success with its Wilson interval, failure classes, per family and controller.
 
-Pure numpy (matplotlib only in :func:`plot`). The input is a list of per-episode dicts, one per
-(family, seed, controller, plant): the metrics of :func:`mjsoft.episode.run_episode` with ``family``
-added, and optionally the tip's trajectory for the failure classes (:func:`classify`).
+The statistics are numpy (matplotlib only in :func:`plot`). Their input is a list of per-episode dicts,
+one per (family, seed, controller, plant): the metrics of :func:`mjsoft.episode.run_episode` with
+``family`` added, and optionally the tip's trajectory for the failure classes (:func:`classify`);
+:func:`run_scene`, a sweep's per-episode function (:mod:`mjsoft.sweep`), makes them.
 
 Success = the goal reached with no contact (``status == "reached"``: a contact makes the episode's
 status "collision" even when the tip arrives). Every other episode gets one failure class, in this
@@ -22,11 +23,15 @@ order of precedence:
 from __future__ import annotations
 
 import collections
+import dataclasses
 import json
 import math
 import pathlib
+from typing import Any
 
 import numpy as np
+
+from mjsoft.errors import MjsoftError
 
 FAILURES = ("contact", "stall", "wander", "timeout", "diverged")
 WINDOW = 5.0          # s, the end of the episode that the stall and wander classes look at
@@ -167,10 +172,11 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_json(rows: list[dict], path) -> pathlib.Path:
-    """The rows as JSON (the same keys as the table)."""
+def write_json(rows: list[dict], path, **about) -> pathlib.Path:
+    """The rows as JSON (the same keys as the table), with ``about`` (how they were made) beside them."""
     path = pathlib.Path(path)
-    path.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({**about, "rows": rows}, indent=2) + "\n")
     return path
 
 
@@ -205,4 +211,58 @@ def plot(rows: list[dict], stem) -> list[pathlib.Path]:
     out = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     for p in out:
         fig.savefig(p, dpi=120)
+    return out
+
+
+# --- running the scenes ------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class SceneJob:
+    """One drawn scene, run with each controller on the same draw (paired seeds): ``family`` (a name of
+    :data:`mjsoft.scenes.FAMILIES` or a :class:`mjsoft.scenes.Folder`), the seed, the base, the plant
+    (None: the draw's), the controllers, ``label`` (the family's name in the results), the records'
+    folder ``out`` (None: no record) and level ``log``, and ``duration`` (s; None: the draw's 60 s)."""
+
+    family: Any
+    seed: int
+    base: str = "fixed"
+    plant: str | None = None
+    controllers: tuple = ("mfi", "apf")
+    label: str = ""
+    out: str | None = None
+    log: str = "summary"
+    duration: float | None = None
+
+    def __str__(self) -> str:
+        return f"{self.label} seed {self.seed}"
+
+
+def _scene(data: dict, plant, duration):
+    from mjsoft import suite, tasks
+
+    task = tasks.task_from_dict(data).with_plant(plant)
+    task = task if duration is None else dataclasses.replace(task, duration=float(duration))
+    return task, suite.make_environment(task, random=0)
+
+
+def run_scene(job: SceneJob) -> list[dict]:
+    """Draw the job's scene and run it with each controller on one environment (this process's
+    :func:`mjsoft.sweep.worker_cache`: a folder family's file is built once per worker). One result per
+    controller: the episode's metrics, ``family``, the tip's last :data:`WINDOW` s (:class:`TipTrail`)
+    and ``record``. A draw that cannot be made or loaded gives ``[{family, seed, error}]`` instead."""
+    from mjsoft import episode, scenes, sweep
+
+    try:
+        data = scenes.draw(job.family, job.seed, base=job.base)
+        task, env = sweep.worker_cache(("scene", sweep.cache_key(data), job.plant, job.duration),
+                                       lambda: _scene(data, job.plant, job.duration))
+    except MjsoftError as err:
+        return [{"family": job.label, "seed": job.seed, "error": str(err)}]
+    out = []
+    for c in job.controllers:
+        trail = TipTrail(task.control_dt)
+        m, path = episode.run_episode(task, c, seed=job.seed, env=env, out_dir=job.out,
+                                      log=job.log if job.out else "none", observers=(trail,),
+                                      name=episode.record_name(task.name, c, task.plant, job.seed))
+        out.append({**m, "family": job.label, **trail.fields(env.task.sampled.goal),
+                    "record": None if path is None else str(path)})
     return out

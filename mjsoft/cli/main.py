@@ -15,7 +15,7 @@ from mjsoft.gl import choose_backend  # noqa: I001 - must precede the first mujo
 choose_backend()  # MUJOCO_GL, read by mujoco/dm_control at import: egl, else osmesa, else none
 
 from mjsoft import __version__  # noqa: E402
-from mjsoft.cli import arm, bench, render, run, validate, view  # noqa: E402
+from mjsoft.cli import arm, bench, benchmark, render, run, validate, view  # noqa: E402
 from mjsoft.errors import MjsoftError  # noqa: E402
 
 
@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "modal kinematics, dynamic model, MFI navigation, rendering, hardware.")
     parser.add_argument("--version", action="version", version=f"mjsoft {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for module in (arm, bench, validate, run, render, view):
+    for module in (arm, bench, benchmark, validate, run, render, view):
         module.register(sub)
     from mjsoft.backends.drive import add_cli as register_drive  # until mjsoft/cli/drive.py: drive, fake-device
     register_drive(sub)
