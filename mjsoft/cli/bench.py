@@ -1,5 +1,5 @@
-"""``mjsoft bench kinematics``, ``bench model``, ``bench episode``: speed figures printed by a command, never
-asserted in tests. Ratios are measured in one run, on the same machine, back to back.
+"""``mjsoft bench kinematics``, ``bench model``, ``bench episode``, ``bench sweep``: speed figures printed by a
+command, never asserted in tests. Ratios are measured in one run, on the same machine, back to back.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 
 from mjsoft import kinematics as K
-from mjsoft import plants, suite, tasks, validate
+from mjsoft import plants, suite, sweep, tasks, validate
 from mjsoft.arm import load_arm
 from mjsoft.cli import argtypes
 from mjsoft.episode import run_episode
@@ -169,14 +169,16 @@ def episode(args) -> int:
     return 0
 
 
-_TARGETS = {"kinematics": kinematics, "model": model, "episode": episode}
+_TARGETS = {"kinematics": kinematics, "model": model, "episode": episode, "sweep": sweep.bench_cmd}
 
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="print speed figures (kinematics, model, episode)")
+    p = sub.add_parser("bench", help="print speed figures (kinematics, model, episode, sweep)")
     p.add_argument("target", choices=sorted(_TARGETS))
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
     p.add_argument("--arm", default=None, help="arm for the kinematics benchmark (default sim3)")
     p.add_argument("--links", type=argtypes.links_per_segment, default=None,
-                   help="episode: links per segment of the dynamic plants (default the model's)")
+                   help="episode, sweep: links per segment of the dynamic plants (default the model's)")
+    p.add_argument("--workers", type=argtypes.workers, default=None, metavar="N|auto",
+                   help="sweep: the largest pool timed (default auto: the cores)")
     p.set_defaults(func=lambda args: _TARGETS[args.target](args))
