@@ -254,6 +254,11 @@ def _run_pool(jobs, episode_fn, n: int, on_result) -> None:
                     item = (i, False, ("a worker process died (killed, or a crash in native code)", ""))
                 on_result(item)
         clean = True
+    except KeyboardInterrupt:    # keep the episodes that finished while the stop came
+        for f in sorted((f for f in pending if f.done() and not f.cancelled() and not f.exception()), key=pending.get):
+            if f.result()[1]:
+                on_result(f.result())
+        raise
     finally:
         if clean:
             pool.shutdown(wait=True)

@@ -157,4 +157,4 @@ def test_ray_executor_matches_the_process_pool(tmp_path):
     records = [pathlib.Path(m["record"]) for m in remote]
     assert [r.parent for r in records] == [tmp_path] * 3
     assert all((r / "metrics.json").exists() for r in records), sorted(os.listdir(tmp_path))
-    assert [r.name.endswith(f"_plane_mfi_kinematic_seed{j.seed}") for r, j in zip(records, jobs)] == [True] * 3
+    assert [r.name.startswith(f"plane-mfi-kinematic-s{j.seed:04d}-") for r, j in zip(records, jobs)] == [True] * 3
