@@ -159,7 +159,7 @@ def run_validation(arm, plant: str = "length", gravity: bool = False, samples: i
                                progress=progress, desc=f"validate {arm.name} {plant}")
     except sweep.SweepInterrupted as stop:
         if not stop.done:
-            raise
+            raise KeyboardInterrupt(stop.signal) from None
         rows, interrupted = stop.results, stop.signal
     tip_err, body_err = [r["tip"] for r in rows], [r["body"] for r in rows]
     seg_err, chamber_err = [r["segment_ends"] for r in rows], [r["chamber"] for r in rows]

@@ -4,6 +4,8 @@ classes, a plot and stills of a few failures (docs/benchmark.md)."""
 from __future__ import annotations
 
 import argparse
+import collections
+import dataclasses
 import pathlib
 import sys
 
@@ -51,7 +53,7 @@ def _skipped(results, jobs) -> dict:
     out: dict = {}
     for r in (r[0] for r in results if r and "error" in r[0]):
         out.setdefault(r["family"], []).append(r["error"])
-    total = {j.label: sum(k.label == j.label for k in jobs) for j in jobs}
+    total = collections.Counter(j.label for j in jobs)
     for label, errors in out.items():
         print(f"{label}: {len(errors)} of {total[label]} draws skipped: {errors[0]}")
     return {label: errors[0] for label, errors in out.items()}
@@ -74,8 +76,8 @@ def _stills(eps, stem: pathlib.Path, jobs, n: int, opts: dict) -> None:
         return
     folder = stem.parent / f"{stem.name}_stills"
     by_key = {(j.label, j.seed): j for j in jobs}
-    again = [benchmark.SceneJob(**{**vars(by_key[e["family"], e["seed"]]), "controllers": (e["controller"],),
-                                   "out": str(folder), "log": "full"}) for e in picked]
+    again = [dataclasses.replace(by_key[e["family"], e["seed"]], controllers=(e["controller"],), out=str(folder),
+                                 log="full") for e in picked]
     if opts["executor"] == "ray" and opts["workers"] is None:
         opts = {**opts, "workers": "auto"}
     reruns = sweep.run_sweep(again, benchmark.run_scene, desc="stills", **{**opts, "executor": "process",
@@ -109,7 +111,7 @@ def benchmark_cmd(args) -> int:
     rows = benchmark.aggregate(eps)
     print(benchmark.format_table(rows) if rows else "no episode ran")
     about = {"command": " ".join(sys.argv), "seeds": args.seeds, "first_seed": args.first_seed, "base": args.base,
-             "plant": args.plant or "kinematic",
+             "plant": args.plant,
              "duration_s": args.duration, "controllers": list(args.controllers), "skipped": skipped}
     print(f"json: {benchmark.write_json(rows, stem, **about, **({'interrupted': interrupted} if interrupted else {}))}")
     if rows:
@@ -117,8 +119,12 @@ def benchmark_cmd(args) -> int:
     if interrupted:
         print(f"interrupted ({interrupted}): {len(results)} of {len(jobs)} scenes finished")
         return 130
-    if args.stills:
-        _stills(eps, stem.with_suffix(""), jobs, args.stills, opts)
+    if args.stills > 0:
+        try:
+            _stills(eps, stem.with_suffix(""), jobs, args.stills, opts)
+        except sweep.SweepInterrupted as stop:
+            print(f"stills: interrupted ({stop.signal})")
+            return 130
     return 0
 
 
