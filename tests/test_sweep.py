@@ -50,6 +50,14 @@ def test_worker_builds_each_model_once_per_key():
     assert task.plant == "kinematic" and task.duration == 0.1
     sweep.run_sweep(_jobs([0.1]), progress=False)
     assert list(sweep._CACHE.values()) == [(task, env)], "the same environment served the new seeds"
+    # a loaded Task (what compare sends), each job its own unpickled copy as a worker gets it: one build
+    import pickle
+
+    sweep._CACHE.clear()
+    loaded = tasks.load_task("plane").with_plant("kinematic")
+    sweep.run_sweep([sweep.Job(pickle.loads(pickle.dumps(loaded)), "mfi", None, s, {"duration": 0.1}) for s in (0, 1)],
+                    progress=False)
+    assert len(sweep._CACHE) == 1
 
 
 def test_worker_exception_names_the_job():
