@@ -241,7 +241,7 @@ def run_sweep(jobs, episode_fn=run_job, *, workers=None, executor: str = "proces
 def _run_pool(jobs, episode_fn, n: int, on_result) -> None:
     ctx = multiprocessing.get_context("spawn")
     pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
-    clean = False
+    clean, pending = False, {}
     try:
         pending = {pool.submit(_call, episode_fn, i, job): i for i, job in enumerate(jobs)}
         while pending:
