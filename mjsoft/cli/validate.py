@@ -40,7 +40,23 @@ def _print_summary(r: dict) -> None:
     print(f"  wall time {r['wall_time_s']:.1f} s")
 
 
+def reference_cmd(args) -> int:
+    """``validate --reference cosserat``: the rod's statics, pressure bends and first mode against PyElastica."""
+    from mjsoft import validate_cases
+
+    arm = load_arm(args.arm)
+    rows = validate_cases.compare_all(args.arm, links_per_segment=args.links)
+    validate_cases.print_table(arm.name, rows)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"arm": arm.name, "reference": "cosserat", "cases": rows}, f, indent=1)
+        print(f"  json: {args.json}")
+    return 0
+
+
 def validate_cmd(args) -> int:
+    if args.reference == "cosserat":
+        return reference_cmd(args)
     arm = load_arm(args.arm)
     r = validate.run_validation(arm, plant=args.plant, gravity=args.gravity == "on", samples=args.samples,
                                 seed=args.seed, links_per_segment=args.links, pressure_map=args.pressure_map,
@@ -72,5 +88,8 @@ def register(sub) -> None:
     p.add_argument("--pressure-map", default=None, choices=MAPS, help="default: the arm's actuation.pressure_map")
     p.add_argument("--json", default=None, metavar="FILE")
     p.add_argument("--plot", default=None, metavar="FILE", help="PNG")
+    p.add_argument("--reference", default="kinematics", choices=("kinematics", "cosserat"),
+                   help="kinematics: the modal kinematics (default); cosserat: a PyElastica Cosserat rod on the "
+                   "hanging, tip-load, pressure and first-mode cases (pip install 'mjsoft[cosserat]')")
     argtypes.add_sweep_arguments(p)
     p.set_defaults(func=validate_cmd)
