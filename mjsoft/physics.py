@@ -28,6 +28,7 @@ from mjsoft.rod import hermite, hermite_plan, lengths_from_tendons
 from mjsoft.sensing import ArmObstacles
 
 QVEL_MAX = 1.0e4     # |qvel| beyond this (m/s or rad/s) is a divergence even without a MuJoCo warning
+_sum, _max = np.add.reduce, np.maximum.reduce      # the health check's reductions, without the method wrappers
 
 
 class SoftArmPhysics(dm_mujoco.Physics):
@@ -241,7 +242,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
     def _healthy(self, warn) -> bool:
         d = self._d
         # A NaN anywhere in qvel makes the max NaN and the comparison False; a bad qpos makes MuJoCo warn.
-        return warn.sum() == self._n_warn and np.abs(d.qvel).max(initial=0.0) <= QVEL_MAX
+        return _sum(warn) == self._n_warn and _max(np.abs(d.qvel), initial=0.0) <= QVEL_MAX
 
     def _save_good(self) -> None:
         d = self._d
@@ -315,11 +316,11 @@ class SoftArmPhysics(dm_mujoco.Physics):
         plan = self._point_cache.get(key)
         if plan is None:
             seg, k, h = hermite_plan(key, self.arm.n_segments, self.links_per_segment)
-            plan = self._point_cache[key] = (self._disc[seg, k], self._disc[seg, k + 1], h)
-        s0, s1, h = plan
-        d = self._d
-        # disc z axes: the third column of xmat
-        return hermite(d.site_xpos[s0], d.site_xmat[s0][:, 2::3], d.site_xpos[s1], d.site_xmat[s1][:, 2::3], h)
+            plan = self._point_cache[key] = (np.concatenate([self._disc[seg, k], self._disc[seg, k + 1]]), h)
+        sites, h = plan
+        n, d = len(h), self._d
+        p, z = d.site_xpos[sites], d.site_xmat[sites][:, 2::3]      # disc z axes: the third column of xmat
+        return hermite(p[:n], z[:n], p[n:], z[n:], h)
 
     def backbone_point(self, section: int, xi: float) -> np.ndarray:
         """World position of the backbone point (section, xi), m, (3,)."""
