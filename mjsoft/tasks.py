@@ -12,6 +12,7 @@ import math
 import pathlib
 
 import numpy as np
+import tomli_w
 
 from mjsoft import plants, resources
 from mjsoft.arm import BASES, Arm, load_arm
@@ -81,31 +82,25 @@ class Task:
 
     def to_toml(self) -> str:
         """The task as a TOML file (loads back to an equal task)."""
-        lines = [f"name = {_toml(self.name)}", f"arm = {_toml(self.arm_ref)}", f"base = {_toml(self.arm.base)}",
-                 f"plant = {_toml(self.plant)}", f"duration = {_toml(self.duration)}",
-                 f"control_dt = {_toml(self.control_dt)}", f"settle_time = {_toml(self.settle_time)}",
-                 f"start_q = {_toml(self.start_q)}"]
+        d = {"name": self.name, "arm": self.arm_ref, "base": self.arm.base, "plant": self.plant,
+             "duration": self.duration, "control_dt": self.control_dt, "settle_time": self.settle_time,
+             "start_q": self.start_q}
         if self.arm.planar:
-            lines.append(f"start_base = {_toml(self.start_base)}")
-        lines += ["", "[goal]", f"position = {_toml(self.goal)}", f"tolerance = {_toml(self.tolerance)}"]
-        for o in self.obstacles:
-            lines += ["", "[[obstacle]]", f"shape = {_toml(o.shape)}", f"position = {_toml(o.position)}",
-                      f"size = {_toml(o.size)}", f"euler = {_toml(o.euler)}"]
-            if o.motion is not None:
-                lines += ["[obstacle.motion]"] + [f"{k} = {_toml(v)}" for k, v in o.motion.to_dict().items()]
+            d["start_base"] = self.start_base
+        d["goal"] = {"position": self.goal, "tolerance": self.tolerance}
+        d["obstacle"] = [{"shape": o.shape, "position": o.position, "size": o.size, "euler": o.euler}
+                         | ({} if o.motion is None else {"motion": o.motion.to_dict()}) for o in self.obstacles]
         sensing = {k: v for k, v in self.sensing.to_dict().items() if v is not None and self.sensing != Sensing()}
         sensing |= {k: v for k, v in dataclasses.asdict(self.sensing_noise).items() if v}
         if sensing:
-            lines += ["", "[sensing]"] + [f"{k} = {_toml(v)}" for k, v in sensing.items()]
+            d["sensing"] = sensing
         if any(self.randomize_goal) or any(self.randomize_obstacle_position):
-            lines += ["", "[randomize]", f"goal = {_toml(self.randomize_goal)}",
-                      f"obstacle_position = {_toml(self.randomize_obstacle_position)}"]
+            d["randomize"] = {"goal": self.randomize_goal, "obstacle_position": self.randomize_obstacle_position}
         if self.controller:
-            flat = {k: v for k, v in self.controller.get("mfi", {}).items()}
-            lines += ["", "[controller]"] + [f"{k} = {_toml(v)}" for k, v in flat.items()]
+            d["controller"] = dict(self.controller.get("mfi", {}))
             if self.controller.get("apf"):
-                lines += ["", "[controller.apf]"] + [f"{k} = {_toml(v)}" for k, v in self.controller["apf"].items()]
-        return "\n".join(lines) + "\n"
+                d["controller"]["apf"] = dict(self.controller["apf"])
+        return tomli_w.dumps(plain(d))
 
 
 def _shifted(o: Obstacle, delta) -> Obstacle:
@@ -114,18 +109,15 @@ def _shifted(o: Obstacle, delta) -> Obstacle:
     return dataclasses.replace(o, position=tuple(float(x) for x in np.asarray(o.position) + delta), motion=motion)
 
 
-def _toml(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        return repr(float(value))
+def plain(value):
+    """``value`` with numpy scalars and arrays, and tuples, as the plain Python types a TOML writer takes."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items() if not (isinstance(v, list) and not v)}
     if isinstance(value, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} to TOML")
+        return [plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 _COMMON = frozenset(f.name for f in dataclasses.fields(CommonParams))

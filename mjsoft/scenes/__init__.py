@@ -22,6 +22,7 @@ import math
 import pathlib
 
 import numpy as np
+import tomli_w
 
 from mjsoft import kinematics, resources
 from mjsoft.arm import load_arm
@@ -29,6 +30,7 @@ from mjsoft.config import read_toml
 from mjsoft.errors import MjsoftError
 from mjsoft.navigation.params import MFIParams
 from mjsoft.scenes.feasibility import GAP, Witness, body_points, check_feasible, clearance, euler_of, frame, rotation
+from mjsoft.tasks import plain
 
 FAMILIES = ("plate", "shelves", "clutter", "trap", "moving", "noisy")
 ARM = "sim3"
@@ -266,30 +268,9 @@ def family_from_folder(path) -> Folder:
     return Folder(p, files)
 
 
-def _value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    return repr(float(v)) if isinstance(v, float) else str(v)
-
-
 def to_toml(data: dict, comment: str = "") -> str:
     """A task dict (with ``[obstacle.motion]`` sub-tables) as TOML text that parses back to it."""
-    lines = [f"# {c}" for c in comment.splitlines()]
-    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
-    arrays = {k: v for k, v in data.items() if isinstance(v, list) and v and isinstance(v[0], dict)}
-    lines += [f"{k} = {_value(v)}" for k, v in data.items() if k not in tables and k not in arrays]
-    for name, t in tables.items():
-        lines += ["", f"[{name}]"] + [f"{k} = {_value(v)}" for k, v in t.items()]
-    for name, rows in arrays.items():
-        for row in rows:
-            lines += ["", f"[[{name}]]"] + [f"{k} = {_value(v)}" for k, v in row.items() if not isinstance(v, dict)]
-            for sub, t in ((k, v) for k, v in row.items() if isinstance(v, dict)):
-                lines += [f"[{name}.{sub}]"] + [f"{k} = {_value(v)}" for k, v in t.items()]
-    return "\n".join(lines) + "\n"
+    return "".join(f"# {c}\n" for c in comment.splitlines()) + tomli_w.dumps(plain(data))
 
 
 def write(family, seed: int, path, *, base: str = "fixed") -> pathlib.Path:
