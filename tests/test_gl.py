@@ -67,11 +67,13 @@ def test_without_any_backend_simulation_runs_and_rendering_is_one_line_error(tmp
     ok = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert ok.returncode == 0, ok.stderr
     assert "short MFI" in ok.stdout
+    before = set(tmp_path.iterdir())
     bad = subprocess.run(cmd + ["--video", str(tmp_path / "v.gif")], env=env, capture_output=True, text=True,
                          timeout=300)
     assert bad.returncode == 2
     assert "Traceback" not in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
     assert "no offscreen OpenGL" in bad.stderr
+    assert set(tmp_path.iterdir()) == before       # found before the run: nothing simulated, no record
 
 
 def test_without_egl_the_cli_falls_back_and_simulates(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import pathlib
 import time
 
@@ -42,6 +43,11 @@ def check_video_request(path, size: str, fps: float, camera: str, key: str = "--
     check_fps(fps)
     if camera not in CAMERAS + ("free",):
         raise MjsoftError(f"no camera {camera!r}; the models have {', '.join(CAMERAS + ('free',))}", key="--camera")
+    from mjsoft import render
+
+    if not render.gl_available():      # before the run, not after it (a subprocess probe, cached)
+        raise MjsoftError(f"no offscreen OpenGL here (MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}), so no video: "
+                          "install EGL (libegl1 libegl-mesa0) or OSMesa (libosmesa6)", key=key)
     return wh
 
 
