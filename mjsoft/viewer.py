@@ -3,8 +3,8 @@
     mjsoft view plane --controller apf --seed 3     # view_task
     mjsoft view renders/<record>                    # view_record
 
-Both open ``mujoco.viewer.launch_passive`` on the scene and draw, in its user scene, the goal (red)
-and each sensed closest obstacle point (green sphere, with a line to the arm point it was sensed
+Both open ``mujoco.viewer.launch_passive`` on the scene and draw, in its user scene, the goal (green)
+and each sensed closest obstacle point (magenta sphere, with a line to the arm point it was sensed
 from: the tip or an active point), so what the policy sees is shown beside what the arm does. The
 loop runs at real time (``speed`` scales it). A window needs a display: GLFW through ``DISPLAY`` or
 ``WAYLAND_DISPLAY`` (``MUJOCO_GL=glfw``). When the episode or the record ends the window stays on
@@ -26,9 +26,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mjsoft.errors import MjsoftError  # noqa: E402
+from mjsoft.render import GOAL_RGBA, SENSED_RGBA  # noqa: E402 - the videos' colours, so both read alike
 
-GOAL_RGBA = (0.9, 0.1, 0.1, 0.6)
-SENSED_RGBA = (0.1, 0.85, 0.2, 1.0)
 MARKER_RADIUS = 0.006   # m: the sensed-point spheres (the goal sphere is 1.5x)
 LINE_PX = 3.0
 
