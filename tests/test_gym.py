@@ -128,9 +128,10 @@ def test_step_outside_an_episode_is_refused():
     assert env.step(obs["chamber_lengths"])[2:4] == (False, False)
 
 
-def _green(frame):
+def _magenta(frame):
+    """Pixels of the sensed-point markers' colour (render.SENSED_RGBA)."""
     r, g, b = (frame[..., k].astype(int) for k in range(3))
-    return int(np.count_nonzero((g > 150) & (r < 110) & (b < 110)))
+    return int(np.count_nonzero((r > 150) & (b > 150) & (g < 110)))
 
 
 @pytest.mark.skipif(not GL, reason="no offscreen OpenGL (MUJOCO_GL)")
@@ -139,12 +140,12 @@ def test_render_rgb_array_draws_the_sensed_points():
     obs, _ = env.reset(seed=0)
     first = env.render()
     assert first.shape == (240, 320, 3) and first.dtype == np.uint8 and first.std() > 10
-    assert _green(first) == 0 and not obs["sensed_valid"].any()
+    assert _magenta(first) == 0 and not obs["sensed_valid"].any()
     policy = episode.make_policy("mfi", env.task)
     for _ in range(3000):
         obs, *_ = env.step(policy(obs))
         if obs["sensed_valid"].any():
             break
     assert obs["sensed_valid"].any()
-    assert _green(env.render()) > 0
+    assert _magenta(env.render()) > 0
     assert mgym.SoftArmEnv("plane").render() is None   # no render_mode: nothing to render

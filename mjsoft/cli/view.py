@@ -39,8 +39,8 @@ def register(sub) -> None:
     """Add ``view`` to the ``mjsoft`` sub-command parsers ``sub``."""
     p = sub.add_parser("view", help="watch a policy live in MuJoCo's viewer, or replay a record (needs a display)",
                        description="A task (shipped name or TOML file) runs its policy live in the passive viewer "
-                       "with the sensed obstacle points drawn (magenta) and the goal (green); a record folder is replayed. Needs a display "
-                       "(DISPLAY or WAYLAND_DISPLAY).")
+                       "with the sensed obstacle points drawn (magenta) and the goal (green); a record folder is "
+                       "replayed. Needs a display (DISPLAY or WAYLAND_DISPLAY).")
     p.add_argument("target", metavar="TASK|RECORD", help="shipped task name, task TOML file, or a record folder")
     p.add_argument("--controller", choices=CONTROLLERS, default="mfi", help="policy for a task (default mfi)")
     p.add_argument("--plant", choices=PLANTS, default=None, help="override the task's plant")
