@@ -251,8 +251,13 @@ class Record:
 
     @property
     def partial(self) -> bool:
-        """True for an interrupted run."""
-        return self.metrics.get("status") == "interrupted"
+        """True for an interrupted run (a rig run killed before it finished says "partial")."""
+        return self.metrics.get("status") in ("interrupted", "partial")
+
+    @property
+    def rig(self) -> bool:
+        """True for a record of a rig run (``mjsoft drive``): commands and pressures, no simulated state."""
+        return self.params.get("kind") == "rig"
 
     @property
     def n_steps(self) -> int:

@@ -118,6 +118,9 @@ def make_renderer(model: mujoco.MjModel, width: int, height: int, *, shadow_size
 def record_model(record: Record) -> mujoco.MjModel:
     """The record's MuJoCo model: its ``model.xml``; a record written before records kept their model is
     rebuilt from its ``task.toml`` (mjsoft.tasks + mjsoft.model, with ``params.json``'s links per segment)."""
+    if record.rig:
+        raise MjsoftError("a rig run's record keeps commands and pressures, no simulated state to render",
+                          file=str(record.path))
     if record.model_file is not None:
         try:
             return mujoco.MjModel.from_xml_path(str(record.model_file))

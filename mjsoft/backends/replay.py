@@ -5,10 +5,11 @@ length arrays, a policy's output for instance).
 * :func:`load_commands`, :func:`resample` -- a recorded stream, at the control period.
 * :func:`run_commands` -- one command per period in real time: a late frame is dropped, never caught
   up, and a heartbeat goes out after 80 ms without a frame (the board is promised one every 100 ms).
-* :class:`RigRecord` -- the record folder of a rig run, safe against a kill: ``frames.jsonl`` (every
-  line on the wire and every host event, flushed as it happens) and ``metrics.json`` status
-  "partial" from the start; on :meth:`RigRecord.finish` ``log.npz`` and the final ``metrics.json``,
-  each written to a temporary name and renamed.
+* :class:`RigRecord` -- the record folder of a rig run, in the simulation's record format (it loads
+  with :func:`mjsoft.record.load_record`), safe against a kill: ``task.toml``, ``params.json``,
+  ``versions.json`` and ``metrics.json`` status "partial" from the start, ``frames.jsonl`` (every line
+  on the wire and every host event, flushed as it happens); on :meth:`RigRecord.finish` ``log.npz``
+  and the final ``metrics.json``, each written to a temporary name and renamed.
 """
 
 from __future__ import annotations
@@ -214,19 +215,35 @@ def check_record_folder(out: pathlib.Path) -> None:
 class RigRecord:
     """The record folder of one rig run; survives a kill (module docstring).
 
-    ``RigRecord(out, params)`` creates ``out`` (a new or empty folder), ``params.json``, ``versions.json``
-    and ``metrics.json`` with status "partial"; give ``record.journal`` to the backend; at the end
-    :meth:`finish` writes ``log.npz`` (the backend's command frames, with ``time``) and ``metrics.json``.
+    ``RigRecord(out, params, arm, task_toml=None, goal=None)`` creates ``out`` (a new or empty folder),
+    ``task.toml`` (the task driven, else a comment naming the arm and the source), ``params.json``,
+    ``versions.json`` and ``metrics.json`` with status "partial"; give ``record.journal`` to the backend;
+    at the end :meth:`finish` writes ``log.npz`` and ``metrics.json``.
+
+    ``log.npz`` holds the simulation's per-step fields (:data:`mjsoft.steplog.LOG_FIELDS`): ``time``,
+    ``q_command``, ``tip_command`` (the kinematics of ``q_command``), ``action`` (its rate); what a rig
+    does not measure is NaN (``q_measured``, ``tip_measured``) or empty (no sensed points, no qpos). The
+    pressure frames (``p_target``, ``p_guarded``, ``p_measured``, the guard flags, ``seq``, ``missed``)
+    are kept beside them.
     """
 
-    def __init__(self, out: str | os.PathLike, params: dict):
+    FILES = ("task.toml", "params.json", "versions.json", "metrics.json", "frames.jsonl")
+
+    def __init__(self, out: str | os.PathLike, params: dict, arm, *, task_toml: str | None = None,
+                 goal=None):
         from mjsoft.record import versions, write_json
         self.path = pathlib.Path(out)
+        self.arm = arm
+        self.goal = np.full(3, np.nan) if goal is None else np.asarray(goal, dtype=float)
         self._created = not self.path.exists()
         check_record_folder(self.path)
+        if task_toml is None:
+            task_toml = (f"# a rig run of arm {arm.name!r}: {params.get('source', 'commands')}; no task was "
+                         "driven\n")
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            write_json(self.path / "params.json", jsonable(params))
+            (self.path / "task.toml").write_text(task_toml)
+            write_json(self.path / "params.json", jsonable({"kind": "rig", **params}))
             write_json(self.path / "versions.json", versions())
             write_json(self.path / "metrics.json", {"status": "partial", "reason": "the run did not finish "
                                                     "(killed?): frames.jsonl holds every frame sent"})
@@ -236,7 +253,7 @@ class RigRecord:
 
     def discard(self) -> None:
         """Remove what the record wrote (a run that never reached a board)."""
-        for name in ("params.json", "versions.json", "metrics.json", "frames.jsonl"):
+        for name in self.FILES:
             (self.path / name).unlink(missing_ok=True)
         if self._created:
             try:
@@ -244,14 +261,34 @@ class RigRecord:
             except OSError:
                 pass
 
-    def finish(self, log: list[dict], metrics: dict, n: int) -> pathlib.Path:
+    def finish(self, log: list[dict], metrics: dict) -> pathlib.Path:
         """log.npz and the final metrics.json (status from ``metrics``), each atomically."""
         from mjsoft.backends.base import log_arrays
         from mjsoft.record import write_json, write_npz
-        arrays = log_arrays(log, n)
-        write_npz(self.path / "log.npz", {**arrays, "time": arrays["t"]})
+        write_npz(self.path / "log.npz", step_log(log_arrays(log, self.arm.n_chambers), self.arm, self.goal))
         write_json(self.path / "metrics.json", jsonable(metrics))
         return self.path
+
+
+def step_log(frames: dict, arm, goal) -> dict[str, np.ndarray]:
+    """The command frames of a rig run (:func:`mjsoft.backends.base.log_arrays`) as a record log: the
+    simulation's per-step fields first (module docstring of :class:`RigRecord`), the frames beside them."""
+    from mjsoft.kinematics import point_transform
+    from mjsoft.steplog import RUNNING
+    q, t = frames["q_command"], frames["t"]
+    T, n = q.shape
+    tips = np.array([point_transform(arm, row, arm.n_segments, 1.0)[:3, 3] for row in q]).reshape(T, 3)
+    action = np.zeros_like(q)
+    if T > 1:
+        action[1:] = np.diff(q, axis=0) / np.maximum(np.diff(t), 1e-9)[:, None]
+    nan = np.full((T, n), np.nan, dtype=np.float32)
+    out = {"time": t.astype(np.float64), "q_command": q.astype(np.float32), "q_measured": nan,
+           "tip_command": tips.astype(np.float32), "tip_measured": np.full((T, 3), np.nan, dtype=np.float32),
+           "sensed_points": np.zeros((T, 0, 3), np.float32), "sensed_valid": np.zeros((T, 0), bool),
+           "action": action.astype(np.float32), "status": np.full(T, RUNNING, np.int8),
+           "qpos": np.zeros((T, 0), np.float32), "goal": np.asarray(goal, dtype=np.float64)}
+    out.update({k: v for k, v in frames.items() if k not in out and k != "t"})
+    return out
 
 
 def read_journal(path: str | os.PathLike) -> list[dict]:

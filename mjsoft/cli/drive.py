@@ -6,7 +6,8 @@
 
 This module composes: it builds the suite environment and the policy for ``--task`` and hands the
 rig a plain command stream (:mod:`mjsoft.backends` imports neither). A run writes a record folder
-(:class:`mjsoft.backends.replay.RigRecord`): ``frames.jsonl``, ``log.npz``, ``params.json``,
+(:class:`mjsoft.backends.replay.RigRecord`, the simulation's record format: it loads with
+:func:`mjsoft.record.load_record`): ``task.toml``, ``frames.jsonl``, ``log.npz``, ``params.json``,
 ``versions.json`` and ``metrics.json`` (``status`` done, fault, refused, interrupted; "partial" until
 the run ends, so a killed run says so; ``vent_acknowledged`` always). Every exit prints one line that
 says whether the VENT was acknowledged. SIGINT, SIGTERM and SIGHUP only set a flag: the run stops at
@@ -31,8 +32,9 @@ def task_commands(task_name: str, *, max_steps: int | None = None, seed: int = 0
 
     As in the paper's experiment (Sec. V-B), the controller runs on the model (the obstacle is
     simulated, sensed only within r_l2) and the chamber lengths it integrates (Eq. (24) -> q) go
-    to the rig. Returns (arm, dt, commands): the task's arm, its control period (s) and an iterator
-    of (3N,) arrays, one per control step, until the episode ends or ``max_steps``.
+    to the rig. Returns (task, dt, commands): the episode's task (its drawn scene), its control
+    period (s) and an iterator of (3N,) arrays, one per control step, until the episode ends or
+    ``max_steps``.
     """
     from mjsoft import suite, tasks
     from mjsoft.navigation import MFIPolicy
@@ -43,16 +45,17 @@ def task_commands(task_name: str, *, max_steps: int | None = None, seed: int = 0
     dt = float(task.control_dt)
     policy = MFIPolicy(task.arm, dt=dt, sensing=task.sensing, params=task.controller_overrides("mfi"))
 
+    first = env.reset()
+
     def commands():
-        ts = env.reset()
-        k = 0
+        ts, k = first, 0
         while not ts.last() and (max_steps is None or k < max_steps):
             q = np.asarray(policy(ts), dtype=float)
             ts = env.step(q)
             yield q.copy()
             k += 1
 
-    return task.arm, dt, commands()
+    return env.task.sampled, dt, commands()
 
 
 def _confirm(port: str, ident, arm, source: str, assume_yes: bool) -> None:
@@ -71,7 +74,8 @@ def _confirm(port: str, ident, arm, source: str, assume_yes: bool) -> None:
 
 
 def _commands(args, arm):
-    """(arm, dt, commands, source) from --replay or --task, checked before anything connects."""
+    """(arm, dt, commands, source, task) from --replay (task None) or --task, checked before anything
+    connects."""
     from mjsoft.backends.pipeline import DEFAULT_DT, MAX_DT
     from mjsoft.backends.replay import MAX_REPLAY_DT, load_commands, resample
     dt = args.dt
@@ -86,12 +90,12 @@ def _commands(args, arm):
                 commands, dt = resample(commands, dt, DEFAULT_DT), DEFAULT_DT
         if args.steps:
             commands = commands[: args.steps]
-        return arm, dt, commands, f"replay {args.replay} ({len(commands)} frames)"
-    arm, task_dt, commands = task_commands(args.task, max_steps=args.steps, seed=args.seed)
+        return arm, dt, commands, f"replay {args.replay} ({len(commands)} frames)", None
+    task, task_dt, commands = task_commands(args.task, max_steps=args.steps, seed=args.seed)
     dt = task_dt if dt is None else dt
     if dt > MAX_DT:
         raise MjsoftError(f"the task's control period {dt:g} s is above {MAX_DT:g} s; give --dt", key="--task")
-    return arm, dt, commands, f"task {args.task}"
+    return task.arm, dt, commands, f"task {args.task}", task
 
 
 def drive(args) -> int:
@@ -123,7 +127,7 @@ def drive(args) -> int:
 
     if args.dt is not None:
         check(args.dt)
-    arm, dt, commands, source = _commands(args, arm)
+    arm, dt, commands, source, task = _commands(args, arm)
     check(dt)
 
     board = None
@@ -144,7 +148,8 @@ def drive(args) -> int:
     rc = 0
     with flag:                       # from here on a signal only sets the flag
         try:
-            record = RigRecord(out, params)
+            record = RigRecord(out, params, arm, task_toml=None if task is None else task.to_toml(),
+                               goal=None if task is None else task.goal)
             backend = PneumaticBackend(arm, port, pressure_map=args.map, dt=dt, slew_rate=args.slew_rate,
                                        ack_timeout=args.ack_timeout, auto_arm=False, journal=record.journal)
             with backend:
@@ -196,7 +201,7 @@ def drive(args) -> int:
             metrics.update(summarize(log_arrays(backend.log(), arm.n_chambers), p_max=backend.pipeline.p_max,
                                      max_step=backend.pipeline.max_step))
             try:
-                record.finish(backend.log(), metrics, arm.n_chambers)
+                record.finish(backend.log(), metrics)
                 print(f"record: {out}")
             except OSError as err:          # a full disk: frames.jsonl still holds every frame
                 message, rc = f"{message or 'done'}; cannot finish the record: {err.strerror or err}", 2

@@ -272,3 +272,52 @@ def test_fake_device_bad_arguments(capsys, argv):
         rc = stop.code
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_a_rig_record_is_a_run_record(tmp_path, arm, capsys):
+    """One record format: a drive record loads with load_record, with the simulation's per-step fields."""
+    from mjsoft.kinematics import point_transform
+    from mjsoft.record import load_record
+    from mjsoft.steplog import LOG_FIELDS
+    src = tmp_path / "q.npy"
+    q = _wild_commands(arm, 25) * 0.3
+    np.save(src, q)
+    rc, out = _drive(tmp_path, "--replay", str(src))
+    assert rc == 0
+    rec = load_record(out)
+    assert rec.rig and not rec.partial and rec.metrics["status"] == "done" and rec.n_steps == 25
+    assert set(LOG_FIELDS) <= set(rec.log) and {"p_guarded", "p_measured", "seq"} <= set(rec.log)
+    np.testing.assert_allclose(rec.log["q_command"], q, atol=1e-6)
+    k = 10
+    tip = point_transform(arm, rec.log["q_command"][k].astype(float), arm.n_segments, 1.0)[:3, 3]
+    np.testing.assert_allclose(rec.log["tip_command"][k], tip, atol=1e-6)
+    assert np.isnan(rec.log["tip_measured"]).all() and rec.log["qpos"].shape == (25, 0)
+    assert np.isnan(rec.log["goal"]).all() and "no task was driven" in rec.task_toml
+    dq = np.diff(rec.log["q_command"], axis=0) / np.diff(rec.log["time"])[:, None]
+    np.testing.assert_allclose(rec.log["action"][1:], dq, rtol=1e-4, atol=1e-6)
+    capsys.readouterr()
+    assert cli.main(["render", str(out), "--still", str(tmp_path / "a.png")]) == 2
+    err = capsys.readouterr().err
+    assert "no simulated state" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_task_drive_record_keeps_the_task(tmp_path):
+    """The record holds the episode's drawn task (its randomized scene) and its goal."""
+    import tomllib
+    tasks = pytest.importorskip("mjsoft.tasks")
+    from mjsoft.record import load_record
+    rc, out = _drive(tmp_path, "--task", "plane", "--steps", "12")
+    assert rc == 0
+    rec = load_record(out)
+    drawn, task = tasks.task_from_dict(tomllib.loads(rec.task_toml)), tasks.load_task("plane")
+    assert drawn.name == task.name and not any(drawn.randomize_obstacle_position) and rec.n_steps == 12
+    assert len(drawn.obstacles) == len(task.obstacles)
+    np.testing.assert_allclose(rec.log["goal"], drawn.goal)
+
+
+def test_a_killed_rig_record_loads_as_partial(tmp_path, arm):
+    from mjsoft.backends.replay import RigRecord
+    from mjsoft.record import load_record
+    RigRecord(tmp_path / "r", {"source": "test"}, arm)      # killed here: nothing more is written
+    rec = load_record(tmp_path / "r", steps=False)
+    assert rec.partial and rec.rig and rec.n_steps == 0
