@@ -14,7 +14,7 @@ import pathlib
 import numpy as np
 import tomli_w
 
-from mjsoft import plants, resources
+from mjsoft import resources
 from mjsoft.arm import BASES, Arm, load_arm
 from mjsoft.config import Table, read_toml
 from mjsoft.errors import MjsoftError
@@ -22,7 +22,7 @@ from mjsoft.motion import SENSING_KEYS, SensingNoise, motion_from_table, sensing
 from mjsoft.navigation.params import APFParams, CommonParams, MFIParams, Sensing
 from mjsoft.scene import SHAPES, SIZE_LEN, Obstacle, Scene
 
-PLANTS = tuple(plants.PLANTS)
+PLANTS = ("kinematic", "length", "pressure")   # a task names its plant; mjsoft.plants.PLANTS holds their classes
 CONTROLLERS = ("mfi", "apf")
 MIN_CONTROL_DT = 0.001   # s: the physics runs whole steps of at most the plant's timestep per control period
 

@@ -101,6 +101,21 @@ def test_the_model_never_imports_navigation():
     assert _hits("mjsoft.model", ("mjsoft.navigation",)) == []
 
 
+def test_task_files_are_read_without_the_simulator():
+    """Task files are data: reading one needs neither MuJoCo nor dm_control (a fresh interpreter)."""
+    import subprocess
+    import sys
+    code = ("import sys, mjsoft.tasks as t; t.load_task('plane'); "
+            "print(sorted(m for m in ('mujoco', 'dm_control', 'mjsoft.plants') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_one_list_of_plants():
+    from mjsoft import plants, tasks
+    assert tuple(plants.PLANTS) == tasks.PLANTS
+
+
 @pytest.mark.parametrize("module", _modules("mjsoft.backends"))
 def test_backends_never_import_navigation_or_the_suite(module):
     banned = ("mjsoft.navigation", "mjsoft.suite", "mjsoft.episode", "mjsoft.cli")
