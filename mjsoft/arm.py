@@ -24,6 +24,9 @@ _BASE_RANGE = 1.0          # m, default planar-base travel (±) on x and y (the 
 MAX_PERIOD = 0.1           # s, longest control period: each frame may step by slew_rate × period, so a long
                            # period means large pressure steps (and a slow watchdog)
 MAX_SIZE = 10.0            # m, bound on every segment dimension (a continuum arm, not a typo of units)
+LOSS_FACTOR = 0.1          # η of an unfilled silicone rubber near room temperature at a few Hz (order 0.05-0.2:
+                           # Nashif, Jones and Henderson, Vibration Damping, Wiley 1985, ch. 3); not measured
+STRAIN_LAWS = {"incompressible": 1.5, "linear": 0.0}    # material.strain_law -> thinning exponent
 SEGMENT_KEYS = ("length", "actuator_radius", "l_min", "l_max", "outer_diameter",
                 "inner_diameter", "chamber_diameter")
 
@@ -37,6 +40,22 @@ def _finite(source, key, value, *, positive=False):
         raise _fail(source, key, f"must be a finite number, got {repr(value)[:40]}")
     if positive and not value > 0:
         raise _fail(source, key, f"must be positive, got {value!r}")
+
+
+def cowper_shear_coefficient(outer: float, inner: float, nu: float) -> float:
+    """Timoshenko shear coefficient of a hollow circular tube (Cowper, J. Appl. Mech. 33:335, 1966, Table 1)."""
+    m2 = (inner / outer) ** 2
+    return 6 * (1 + nu) * (1 + m2) ** 2 / ((7 + 6 * nu) * (1 + m2) ** 2 + (20 + 12 * nu) * m2)
+
+
+@dataclasses.dataclass(frozen=True)
+class Section:
+    """The voided section of a segment: the annulus (D, d) less its chamber holes; the MuJoCo rod's stiffness
+    and mass, the pressure map and the Cosserat reference all read it."""
+
+    area: float                # A, m^2
+    second_moment: float       # I about any diameter, m^4 (the holes' three-fold pattern keeps it isotropic)
+    shear_coefficient: float   # Cowper's κ of the annulus
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,6 +128,15 @@ class Segment:
     def outer_radius(self) -> float:
         return 0.5 * self.outer_diameter
 
+    def section(self, n_holes: int, poisson_ratio: float) -> Section:
+        """The section less ``n_holes`` chamber holes on radius r: I = π/64 (D⁴ − d⁴) − n (π d_c⁴/64 + A_c r²/2)
+        (parallel axes, averaged over the three-fold pattern)."""
+        a_c = self.chamber_area
+        return Section(self.wall_area - n_holes * a_c,
+                       self.second_moment - n_holes * (math.pi / 64 * self.chamber_diameter**4
+                                                       + a_c * self.actuator_radius**2 / 2),
+                       cowper_shear_coefficient(self.outer_diameter, self.inner_diameter, poisson_ratio))
+
 
 @dataclasses.dataclass(frozen=True)
 class Material:
@@ -117,6 +145,8 @@ class Material:
     young_modulus: float   # E, Pa
     density: float         # kg/m^3
     poisson_ratio: float
+    loss_factor: float = LOSS_FACTOR    # η = E''/E', the joints' damping (first mode ζ = η/2)
+    strain_law: str = "incompressible"  # one of STRAIN_LAWS: how the pressurised wall takes large strain
 
     def check(self, source: str | None) -> None:
         _finite(source, "material.young_modulus", self.young_modulus, positive=True)
@@ -124,6 +154,20 @@ class Material:
         _finite(source, "material.poisson_ratio", self.poisson_ratio)
         if not 0.0 <= self.poisson_ratio < 0.5:
             raise _fail(source, "material.poisson_ratio", f"must lie in [0, 0.5), got {self.poisson_ratio}")
+        _finite(source, "material.loss_factor", self.loss_factor, positive=True)
+        if self.loss_factor > 2.0:
+            raise _fail(source, "material.loss_factor", f"must not exceed 2 (ζ1 = 1), got {self.loss_factor!r}")
+        if self.strain_law not in STRAIN_LAWS:
+            raise _fail(source, "material.strain_law",
+                        f"must be one of {', '.join(STRAIN_LAWS)}; got {self.strain_law!r}")
+
+    @property
+    def thinning_exponent(self) -> float:
+        """n of the bend gain λ^n of a segment stretched by λ under pressure (:func:`mjsoft.rod.prb_rest_shape`):
+        1.5 for an incompressible wall (the chamber's push p·A/λ at r/√λ against E·I/λ² per current length;
+        uniaxial stretch of an incompressible solid, Ogden, Non-Linear Elastic Deformations, 1984),
+        0 for the linear rod."""
+        return STRAIN_LAWS[self.strain_law]
 
     @property
     def shear_modulus(self) -> float:
@@ -214,6 +258,20 @@ class Arm:
                 tuple(float(s.actuator_radius) for s in self.segments))
 
     # --- per-segment arrays (fresh copies: the object stays immutable) ------------------------
+    @functools.cached_property
+    def sections(self) -> tuple[Section, ...]:
+        """The voided section of every segment (3 × ``chambers_per_actuator`` holes)."""
+        n = 3 * self.actuation.chambers_per_actuator
+        return tuple(s.section(n, self.material.poisson_ratio) for s in self.segments)
+
+    @property
+    def first_mode(self) -> float:
+        """ω1 of a uniform clamped beam with the arm's mean voided section, rad/s: 1.875² √(E I/(ρ A L⁴))
+        (an estimate: the joints' damping and the references' sampling read it)."""
+        EI = self.material.young_modulus * np.mean([s.second_moment for s in self.sections])
+        mu = self.material.density * np.mean([s.area for s in self.sections])
+        return 1.875**2 * math.sqrt(EI / (mu * self.total_length**4))
+
     @property
     def L0(self) -> np.ndarray:
         return np.array([s.length for s in self.segments])
@@ -302,7 +360,9 @@ def arm_from_dict(data: dict, source: str | None = None) -> Arm:
         segments.append(Segment(**values, key_prefix=prefix))
     mat_t = top.table("material", required=True)
     material = Material(young_modulus=mat_t.number("young_modulus"), density=mat_t.number("density"),
-                        poisson_ratio=mat_t.number("poisson_ratio"))
+                        poisson_ratio=mat_t.number("poisson_ratio"),
+                        loss_factor=mat_t.number("loss_factor", LOSS_FACTOR, positive=True),
+                        strain_law=mat_t.string("strain_law", "incompressible", choices=tuple(STRAIN_LAWS)))
     mat_t.done()
     act_t = top.table("actuation")
     defaults = Actuation()

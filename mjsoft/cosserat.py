@@ -64,26 +64,13 @@ def _elastica():
     return elastica
 
 
-def cowper_shear_coefficient(outer: float, inner: float, nu: float) -> float:
-    """Timoshenko shear coefficient of a hollow circular tube (Cowper 1966, Table 1)."""
-    m2 = (inner / outer) ** 2
-    return 6 * (1 + nu) * (1 + m2) ** 2 / ((7 + 6 * nu) * (1 + m2) ** 2 + (20 + 12 * nu) * m2)
-
-
 def section(arm, voided: bool = True) -> list[dict]:
-    """Voided section of every segment: area A (m²), second moment I (m⁴), shear coefficient; the stiffness'
-    "EA_area" and "EI_I" are the same, or the full annulus' with ``voided=False`` (as the MuJoCo rod)."""
-    n_holes = 3 * arm.actuation.chambers_per_actuator
-    out = []
-    for s in arm.segments:
-        a_c = s.chamber_area
-        area = s.wall_area - n_holes * a_c
-        inertia = s.second_moment - n_holes * (math.pi / 64 * s.chamber_diameter**4 + a_c * s.actuator_radius**2 / 2)
-        out.append({"area": area, "I": inertia, "EA_area": area if voided else s.wall_area,
-                    "EI_I": inertia if voided else s.second_moment,
-                    "kappa_shear": cowper_shear_coefficient(s.outer_diameter, s.inner_diameter,
-                                                            arm.material.poisson_ratio)})
-    return out
+    """The arm's voided section of every segment (:attr:`mjsoft.arm.Arm.sections`): area A (m²), second moment
+    I (m⁴), shear coefficient; the stiffness' "EA_area" and "EI_I" are the same, or the full annulus' with
+    ``voided=False`` (the MuJoCo rod before it took the voided section)."""
+    return [{"area": v.area, "I": v.second_moment, "EA_area": v.area if voided else s.wall_area,
+             "EI_I": v.second_moment if voided else s.second_moment, "kappa_shear": v.shear_coefficient}
+            for s, v in zip(arm.segments, arm.sections)]
 
 
 def pressure_rest_strains(EA, EI, force, couple, thinning=False) -> tuple[float, float]:
@@ -154,7 +141,7 @@ class _Rod:
         self.rod, self.length = rod, float(bounds[-1])
         # Courant limit of the axial waves (element length) and of the shear-rotation mode (radius of gyration).
         self.dt = COURANT * min(le.min(), 2.0 * math.sqrt(inertia.min() / sec_l.max())) / math.sqrt(E / rho)
-        rate = 2.0 * first_mode_estimate(arm) if damping is None else damping
+        rate = 2.0 * arm.first_mode if damping is None else damping
         # Loads and damping read this dict at every step (free_vibration releases the rod through it).
         self.state = {"gravity": np.asarray(gravity, float), "tip_force": np.asarray(tip_force, float),
                       "tip_couple": np.asarray(tip_couple, float), "damping": math.exp(-rate * self.dt)}
@@ -271,14 +258,6 @@ def static_tip(arm, n_per_segment: int = ELEMENTS, **loads) -> tuple[np.ndarray,
                        "elements": rod.rod.n_elems, "dt": rod.dt}
 
 
-def first_mode_estimate(arm) -> float:
-    """ω1 of a uniform clamped beam with the arm's mean voided section, rad/s (damping and sampling only)."""
-    secs = section(arm)
-    EI = arm.material.young_modulus * np.mean([s["I"] for s in secs])
-    mu = arm.material.density * np.mean([s["area"] for s in secs])
-    return 1.875**2 * math.sqrt(EI / (mu * arm.total_length**4))
-
-
 def release_force(arm) -> float:
     """Lateral tip force (N) that deflects the arm before a free vibration: 0.01 EI/L², a small amplitude."""
     return 0.01 * arm.material.young_modulus * section(arm)[-1]["I"] / arm.total_length**2
@@ -289,7 +268,7 @@ def free_vibration(arm, n_per_segment: int = ELEMENTS, periods: int = 6, voided:
     then released without damping; the frequency is from the upward zero crossings of the tip's x."""
     t0 = time.perf_counter()
     arm = load_arm(arm)
-    w1 = first_mode_estimate(arm)
+    w1 = arm.first_mode
     rod = _Rod(arm, n_per_segment, tip_force=(release_force(arm), 0.0, 0.0), voided=voided)
     rod.relax()
     rod.state["tip_force"] = np.zeros(3)

@@ -255,11 +255,11 @@ def readme(arm: Arm, task: Task | None, plant: str, n_links: int, spec, gravity:
     lines += ["", "## How the MJCF numbers derive from them", "",
               "Each segment is N rigid links of length ds = L0/N (a pseudo-rigid-body rod). Per link:",
               "",
-              "- ball joint (bending, torsion): stiffness E·I/ds, I = π/64 (D⁴ − d⁴);",
-              "- axial slide (extension): stiffness E·A_w/ds, A_w = π/4 (D² − d²);",
-              f"- joint damping {model_lib.DAMPING_TIME:g} s × the joint's stiffness;",
-              "- mass: density × (A_w − 3 × chambers per actuator × π/4 d_c²) × link length, inertia of that hollow "
-              "tube;",
+              "- ball joint (bending, torsion): stiffness E·I/ds, I of the tube less its chamber holes;",
+              "- axial slide (extension): stiffness E·A/ds, A = π/4 (D² − d²) − 3 × chambers per actuator × π/4 d_c²;",
+              f"- joint damping {model_lib.damping_time(arm):.3g} s × the joint's stiffness (loss factor "
+              f"{arm.material.loss_factor:g});",
+              "- mass: density × A × link length, inertia of that hollow tube;",
               "- chamber j of a segment: a spatial tendon through sites at radius r, angle 0°, 120°, 240° on "
               "the segment's discs; the spine tendon runs through the disc centres, the axial tendon over the "
               "slides;",

@@ -10,13 +10,13 @@ disc k-1 and disc k: a ball joint (bending and torsion) and an axial slide (exte
   kinematic plant). A ball joint's spring acts on the rotation vector, whose axial part is the rod's
   torsion strain, so every modal (zero-twist) arc is represented exactly. Its stiffness is isotropic:
   E·I/ds in bending and in torsion (1.5 × the tube's G·J; no load of this model twists the rod).
-* The slide comes first, so its extension e lengthens the parent's side of the joint, and a bent chain
-  turns its chords off the arc by about (β/2)·(e − 2c)/(ds + e) (β the joint's bend). The joint
-  therefore sits ``c`` = (mid-range extension)/2 nearer the previous disc (ds/2 − c before it, ds/2 + c
-  after it): centred between the discs at mid-range extension (:func:`mjsoft.rod.joint_offset`).
-* Slide stiffness E·A_w/ds of the hollow tube (A_w the wall area, I its second moment); damping is
-  ``DAMPING_TIME`` times the stiffness of each joint. Mass from the density and the wall area less the
-  chambers.
+* The joints sit mid-way between the discs (ds/2 on each side). A slide's extension e lengthens the side of
+  its ball it comes first on, so a bent chain turns its chords off the arc by about (β/2)·e/(ds + e) (β the
+  joint's bend); the order alternates link by link (:func:`mjsoft.rod.slide_first`), so those turns
+  cancel in pairs and the chain has no first-order bias, stretched or not.
+* Slide stiffness E·A/ds and ball stiffness E·I/ds of the voided section (:attr:`mjsoft.arm.Arm.sections`:
+  the annulus less the chamber holes, as the mass); every joint's damping is its stiffness times
+  :func:`damping_time` (the material's loss factor at the first bending mode).
 
 Each chamber is a spatial tendon through sites at radius r on the discs 0..N of its own segment
 (chamber 1 at 0° on +x, 2 at 120°, 3 at 240°). A tendon through the disc centres (the *spine*) and a fixed
@@ -37,12 +37,10 @@ import math
 
 import numpy as np
 
-from mjsoft import names, plants
+from mjsoft import names, plants, rod
 from mjsoft._mujoco import mujoco
 from mjsoft.names import CAMERAS  # noqa: F401 - the cameras every model has (``_cameras``)
-from mjsoft.rod import joint_offset
 
-DAMPING_TIME = 0.1         # s, joint damping = DAMPING_TIME × stiffness: ~critical for the slowest modes
 BASE_MASS = 0.5            # kg
 BASE_KP = 4000.0           # N/m, base slide servos
 OBSTACLE_SOLREF = (-1.0e5, -300.0)   # direct stiffness/damping: light links must not sink in
@@ -74,10 +72,17 @@ def floor_height(arm) -> float:
     return -max(0.02, 1.5 * max(s.outer_diameter for s in arm.segments))
 
 
-def _link_inertia(seg, density: float, n_chambers_phys: int, length: float):
-    """Mass and diagonal inertia of a hollow tube piece (chambers removed), about its centre."""
-    area = seg.wall_area - n_chambers_phys * seg.chamber_area
-    m = density * area * length
+def damping_time(arm) -> float:
+    """β, s: every joint's damping is β × its stiffness (stiffness-proportional, Rayleigh), so mode k has the
+    damping ratio ζ_k = β ω_k / 2. β = η / ω1 gives the first bending mode the material's ζ1 = η/2 (η the loss
+    factor ``material.loss_factor``); the higher modes are damped more (numerically welcome, physically an
+    overestimate)."""
+    return arm.material.loss_factor / arm.first_mode
+
+
+def _link_inertia(seg, section, density: float, length: float):
+    """Mass and diagonal inertia of a piece of the voided tube (``section``: chambers removed), about its centre."""
+    m = density * section.area * length
     ro2, ri2 = (seg.outer_diameter / 2) ** 2, (seg.inner_diameter / 2) ** 2
     ixx = m * (3.0 * (ro2 + ri2) + length**2) / 12.0
     izz = m * (ro2 + ri2) / 2.0
@@ -147,46 +152,41 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
                     size=(2.0 * r_out, abs(zf) / 2, 0), material="base_mat", contype=0, conaffinity=0)
 
     E = arm.material.young_modulus
-    n_phys = 3 * arm.actuation.chambers_per_actuator
+    beta = damping_time(arm)
     disc_z = 0.0        # position of the parent's last disc along its own z axis
+    link = 0            # link index over the whole chain
     for i, seg in enumerate(arm.segments, start=1):
         ds = seg.length / n_links
         nxt = arm.segments[i].length / n_links if i < arm.n_segments else 0.0
-        k_bend = E * seg.second_moment / ds
-        k_axial = E * seg.wall_area / ds
-        c = joint_offset(seg, n_links)
+        sec = arm.sections[i - 1]
+        k_bend = E * sec.second_moment / ds
+        k_axial = E * sec.area / ds
         _disc_sites(parent, i, 0, seg.actuator_radius, disc_z)
         for k in range(1, n_links + 1):
-            pos = (0, 0, disc_z + ds / 2 - c) if k == 1 else (0, 0, ds)
+            pos = (0, 0, disc_z + ds / 2) if k == 1 else (0, 0, ds)
             body = parent.add_body(name=names.link(i, k), pos=pos)
-            # Mass and inertia of the tube between this link's two joints (half links at the tip).
-            last = k == n_links
-            # Body k spans its joint to the next joint: ds, or up to the next segment's first joint.
-            if not last:
-                ahead = ds / 2 - c
-            elif nxt:
-                ahead = nxt / 2 - joint_offset(arm.segments[i], n_links)
-            else:
-                ahead = 0.0
-            m, inertia = _link_inertia(seg, arm.material.density, n_phys, ds / 2 + c + ahead)
+            # Body k spans its joint to the next joint: ds, or up to the next segment's first joint (the tip
+            # link: half a link).
+            length = ds / 2 + (ds / 2 if k < n_links else nxt / 2)
+            m, inertia = _link_inertia(seg, sec, arm.material.density, length)
             body.explicitinertial = True
             body.mass = m
-            body.ipos = (0, 0, (ds / 2 + c + ahead) / 2)
+            body.ipos = (0, 0, length / 2)
             body.inertia = inertia
             slide = dict(name=names.slide(i, k), type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(0, 0, 1),
-                         stiffness=[k_axial, 0, 0], damping=[DAMPING_TIME * k_axial, 0, 0])
+                         stiffness=[k_axial, 0, 0], damping=[beta * k_axial, 0, 0])
             ball = dict(name=names.bend(i, k), type=mujoco.mjtJoint.mjJNT_BALL,
-                        stiffness=[k_bend, 0, 0], damping=[DAMPING_TIME * k_bend, 0, 0])
-            body.add_joint(**slide)
-            body.add_joint(**ball)
-            end = ds / 2 + c + ahead
+                        stiffness=[k_bend, 0, 0], damping=[beta * k_bend, 0, 0])
+            for joint in ((slide, ball) if rod.slide_first(link) else (ball, slide)):
+                body.add_joint(**joint)
+            link += 1
             body.add_geom(name=names.link(i, k), type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                          fromto=(0, 0, 0, 0, 0, max(end, 1e-4)), size=(seg.outer_diameter / 2, 0, 0),
+                          fromto=(0, 0, 0, 0, 0, max(length, 1e-4)), size=(seg.outer_diameter / 2, 0, 0),
                           material="arm_mat", contype=_ARM_BITS[0], conaffinity=_ARM_BITS[1],
                           group=0)
-            _disc_sites(body, i, k, seg.actuator_radius, ds / 2 + c)
+            _disc_sites(body, i, k, seg.actuator_radius, ds / 2)
             parent = body
-        disc_z = ds / 2 + c
+        disc_z = ds / 2
         for j in names.CHAMBERS:
             t = spec.add_tendon(name=names.chamber(i, j), width=0.15 * seg.chamber_diameter,
                                 rgba=CHAMBER_RGBA[j - 1])

@@ -249,7 +249,8 @@ class PressurePlant(Plant):
     def _correct(self) -> None:
         """The joints' spring references from the current joint state (not from the command)."""
         m, d = self.m, self.d
-        ref_quat, ref_e = rod.prb_rest_shape(d.qpos[self._ball], d.qpos[self._slide], self._two_h)
+        ref_quat, ref_e = rod.prb_rest_shape(d.qpos[self._ball], d.qpos[self._slide], self._two_h,
+                                             self.arm.material.thinning_exponent)
         m.qpos_spring[self._ball] = ref_quat
         m.qpos_spring[self._slide] = ref_e
 

@@ -74,8 +74,8 @@ def segment_compliance(arm) -> np.ndarray:
     psi = np.deg2rad([0.0, 120.0, 240.0])
     cos = np.cos(psi[:, None] - psi[None, :])
     out = []
-    for seg, A in zip(arm.segments, arm.actuator_area):
-        out.append(seg.length * A / E * (1.0 / seg.wall_area + seg.actuator_radius**2 / seg.second_moment * cos))
+    for seg, sec, A in zip(arm.segments, arm.sections, arm.actuator_area):
+        out.append(seg.length * A / E * (1.0 / sec.area + seg.actuator_radius**2 / sec.second_moment * cos))
     return np.array(out)
 
 
@@ -85,9 +85,9 @@ def calibrated_map(arm) -> PressureMap:
     n = arm.n_chambers
     K = np.zeros((n, n))
     mean = np.full((3, 3), 1.0 / 3.0)
-    for i, (seg, A) in enumerate(zip(arm.segments, arm.actuator_area)):
-        a = E * seg.wall_area / (3.0 * seg.length * A)                                 # extension mode
-        b = 2.0 * E * seg.second_moment / (3.0 * seg.length * A * seg.actuator_radius**2)  # bending modes
+    for i, (seg, sec, A) in enumerate(zip(arm.segments, arm.sections, arm.actuator_area)):
+        a = E * sec.area / (3.0 * seg.length * A)                                       # extension mode
+        b = 2.0 * E * sec.second_moment / (3.0 * seg.length * A * seg.actuator_radius**2)  # bending modes
         K[3 * i:3 * i + 3, 3 * i:3 * i + 3] = a * mean + b * (np.eye(3) - mean)
     return PressureMap("calibrated", K, np.zeros(n))
 

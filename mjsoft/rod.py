@@ -74,9 +74,15 @@ def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
     return np.array(out)
 
 
-def joint_offset(seg, n_links: int) -> float:
-    """How far (m) each joint of a segment sits nearer the previous disc: half the mid-range slide."""
-    return 0.5 * seg.l_mid / n_links
+def slide_first(link: int) -> bool:
+    """Whether link ``link`` (0-based over the whole chain) has its slide before its ball joint.
+
+    A slide extension e lengthens the side of its ball joint it comes first on, which puts the ball e/2 off the
+    middle of the disc spacing and turns the chord off the arc by about (β/2)·e/(ds + e). Alternating the
+    order link by link makes those turns cancel in pairs, so the chain's bias is second order in ds for
+    stretched slides, and none for unstretched ones (the ball sits mid-way between the discs).
+    """
+    return link % 2 == 0
 
 
 class Geometry:
@@ -86,9 +92,7 @@ class Geometry:
         self.n = n_links
         self.r = arm.r
         self.L0 = arm.L0
-        self.c = np.array([joint_offset(seg, n_links) for seg in arm.segments])
         self.half = self.L0 / (2 * n_links)
-        self.b = self.half + self.c
 
 
 def joint_configuration(arm, q, n_links: int, geometry: Geometry | None = None):
@@ -110,15 +114,15 @@ def joint_configuration(arm, q, n_links: int, geometry: Geometry | None = None):
     quat[:, 1] = -vn * h
     quat[:, 2] = un * h
     quat[:, 3] = 0.0
-    # Disc k -> k+1 is (0, 0, a) + R (0, 0, b) with a = ds/2 - c + e, b = ds/2 + c: pick e so that its
-    # length is the arc's chord.
+    # Disc k -> k+1 is (0, 0, ds/2 + e) + R (0, 0, ds/2), or (0, 0, ds/2) + R (0, 0, ds/2 + e) with the ball
+    # first: the same length either way. Pick e so that it is the arc's chord.
     chord = s / g.n * sh
-    bs = g.b * np.sin(beta)
-    a = -g.b * np.cos(beta) + np.sqrt(np.maximum(chord * chord - bs * bs, 0.0))
-    return quat, a - (g.half - g.c)
+    bs = g.half * np.sin(beta)
+    a = -g.half * np.cos(beta) + np.sqrt(np.maximum(chord * chord - bs * bs, 0.0))
+    return quat, a - g.half
 
 
-def prb_rest_shape(quat, e, two_h) -> tuple[np.ndarray, np.ndarray]:
+def prb_rest_shape(quat, e, two_h, thinning: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Rest shapes of the joints that make the discrete rod's statics those of the continuous tube.
 
     Two O(β²) effects of rigid links with a joint between two discs, β the joint's bend: the chamber
@@ -128,9 +132,16 @@ def prb_rest_shape(quat, e, two_h) -> tuple[np.ndarray, np.ndarray]:
     reference (2h + e)·(1 − cos(β/2)/sinc(β/2)) (the arc through the discs keeps the tube's length).
     Without them the pressure plant of sim3 misses beam theory by 3.7 % of the arm length (p95) at 5 links.
 
+    Large strain: an incompressible wall stretched by λ = 1 + σ (σ the slide's elastic strain) thins
+    laterally by λ^(−1/2), so the chamber's push p·A/λ acts at r/√λ while the section's E·I falls as λ^(−2)
+    per current length: per rest length the segment bends λ^(3/2) times more than the linear rod
+    (:func:`mjsoft.arm.Material.thinning_exponent`). The ball's reference takes that gain g = λ^thinning too:
+    k (β − β_ref) = F·d·cos(β/2) with β = g·F·d/k gives β_ref = β (1 − cos(β/2)/g).
+
     Args:
         quat: current ball joint quaternions (w, x, y, z), (M, 4).  e: current slides, m, (M,).
         two_h: link length between the two joints of each of them, m, (M,).
+        thinning: the exponent of the bend gain λ^thinning (1.5: incompressible wall; 0: linear rod).
     Returns:
         (reference quaternions (M, 4), reference slides (M,), m).
     """
@@ -138,12 +149,14 @@ def prb_rest_shape(quat, e, two_h) -> tuple[np.ndarray, np.ndarray]:
     sin_half = np.linalg.norm(vec, axis=1)
     half = np.arctan2(sin_half, quat[:, 0])
     cos_half = np.cos(half)
-    ref_half = half * (1.0 - cos_half)           # same axis, angle β(1 − cos(β/2))
+    ref_e = (two_h + e) * (1.0 - cos_half / _sinc(half))
+    gain = np.maximum(1.0 + (e - ref_e) / two_h, 0.1) ** thinning if thinning else 1.0
+    ref_half = half * (1.0 - cos_half / gain)    # same axis, angle β(1 − cos(β/2)/g)
     scale = np.where(sin_half > 1e-12, np.sin(ref_half) / np.maximum(sin_half, 1e-300), 0.0)
     ref = np.empty_like(quat)
     ref[:, 0] = np.cos(ref_half)
     ref[:, 1:] = vec * scale[:, None]
-    return ref, (two_h + e) * (1.0 - cos_half / _sinc(half))
+    return ref, ref_e
 
 
 def hermite_plan(points, n_segments: int, n_links: int):

@@ -103,7 +103,7 @@ def mujoco_first_mode(arm, *, links_per_segment=None, periods: int = 6) -> dict:
     beta = float(m.dof_damping[slide.dofadr[0]] / m.jnt_stiffness[slide.id])
     m.dof_damping[:] = 0.0
     ph.data.xfrc_applied[:] = 0.0
-    w1 = cosserat.first_mode_estimate(arm)
+    w1 = arm.first_mode
     dt = m.opt.timestep
     n_sub = max(1, round(2 * np.pi / w1 / 200 / dt))
     t, x = [], []

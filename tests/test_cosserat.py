@@ -11,7 +11,7 @@ from scipy.optimize import brentq
 pytest.importorskip("elastica")
 
 from mjsoft import cosserat  # noqa: E402
-from mjsoft.arm import Arm, Material, Segment  # noqa: E402
+from mjsoft.arm import Arm, Material, Segment, cowper_shear_coefficient  # noqa: E402
 
 N = 12   # elements per segment
 
@@ -50,8 +50,8 @@ def test_voided_section_is_isotropic_and_below_the_annulus():
     assert s["area"] == pytest.approx(seg.wall_area - 3 * seg.chamber_area)
     assert s["I"] < seg.second_moment
     # Cowper's coefficient: 6(1+ν)/(7+6ν) for a solid section (m = 0), about 0.53 for a thin-walled tube.
-    assert cosserat.cowper_shear_coefficient(1.0, 0.0, 0.3) == pytest.approx(6 * 1.3 / 8.8)
-    assert cosserat.cowper_shear_coefficient(1.0, 0.999, 0.3) == pytest.approx(0.53, abs=0.01)
+    assert cowper_shear_coefficient(1.0, 0.0, 0.3) == pytest.approx(6 * 1.3 / 8.8)
+    assert cowper_shear_coefficient(1.0, 0.999, 0.3) == pytest.approx(0.53, abs=0.01)
 
 
 def test_cantilever_tip_load_matches_the_large_deflection_elastica():
