@@ -20,6 +20,8 @@ from mjsoft.errors import MjsoftError
 from mjsoft.pressure_map import MAPS
 
 BASES = ("fixed", "planar")
+SHEAR = ("auto", "on", "off")
+SHEAR_AUTO = 0.01          # "auto": shear on where it adds more than this to a cantilever's tip deflection
 _BASE_RANGE = 1.0          # m, default planar-base travel (±) on x and y (the file's base_range)
 MAX_PERIOD = 0.1           # s, longest control period: each frame may step by slew_rate × period, so a long
                            # period means large pressure steps (and a slow watchdog)
@@ -213,6 +215,7 @@ class Arm:
     base: str = "fixed"
     base_range: float = _BASE_RANGE     # m, planar-base travel (±) on x and y
     actuation: Actuation = Actuation()
+    shear: str = "auto"                 # Timoshenko shear slides in the rod: one of SHEAR
     source: str | None = dataclasses.field(default=None, compare=False)
 
     def __post_init__(self):
@@ -226,6 +229,8 @@ class Arm:
             raise _fail(src, "base_range", f"must not exceed {MAX_SIZE:g} m, got {self.base_range!r}")
         if not self.segments:
             raise _fail(src, "segments", "an arm needs at least one segment")
+        if self.shear not in SHEAR:
+            raise _fail(src, "shear", f"must be one of {', '.join(SHEAR)}; got {self.shear!r}")
         object.__setattr__(self, "segments", tuple(self.segments))
         for seg in self.segments:
             seg.check(src)
@@ -263,6 +268,18 @@ class Arm:
         """The voided section of every segment (3 × ``chambers_per_actuator`` holes)."""
         n = 3 * self.actuation.chambers_per_actuator
         return tuple(s.section(n, self.material.poisson_ratio) for s in self.segments)
+
+    @property
+    def shear_ratio(self) -> float:
+        """Shear over bending tip deflection of the whole arm as a cantilever under a tip load (Timoshenko):
+        3 E I / (κ G A L²), of the stubbiest section. sim3 0.2 %, proto2 5 %."""
+        E, G, L = self.material.young_modulus, self.material.shear_modulus, self.total_length
+        return max(3 * E * s.second_moment / (s.shear_coefficient * G * s.area * L**2) for s in self.sections)
+
+    @property
+    def has_shear(self) -> bool:
+        """Whether the rod gets shear slides: ``shear`` "on", or "auto" where :attr:`shear_ratio` > SHEAR_AUTO."""
+        return self.shear == "on" or (self.shear == "auto" and self.shear_ratio > SHEAR_AUTO)
 
     @property
     def first_mode(self) -> float:
@@ -338,6 +355,7 @@ def arm_from_dict(data: dict, source: str | None = None) -> Arm:
     n = top.number("segments", integer=True, positive=True)
     base = top.string("base", "fixed", choices=BASES)
     base_range = top.number("base_range", _BASE_RANGE, positive=True)
+    shear = top.string("shear", "auto", choices=SHEAR)
     seg_t = top.table("segment", required=True)
     common = {k: seg_t.number(k) for k in SEGMENT_KEYS}
     seg_t.done()
@@ -374,7 +392,7 @@ def arm_from_dict(data: dict, source: str | None = None) -> Arm:
     act_t.done()
     top.done()
     return Arm(name=name, segments=tuple(segments), material=material, base=base, base_range=base_range,
-               actuation=actuation, source=source)
+               actuation=actuation, shear=shear, source=source)
 
 
 def load_arm(name_or_path: str | pathlib.Path) -> Arm:

@@ -14,6 +14,8 @@ disc k-1 and disc k: a ball joint (bending and torsion) and an axial slide (exte
   its ball it comes first on, so a bent chain turns its chords off the arc by about (β/2)·e/(ds + e) (β the
   joint's bend); the order alternates link by link (:func:`mjsoft.rod.slide_first`), so those turns
   cancel in pairs and the chain has no first-order bias, stretched or not.
+* Shear (Timoshenko), where it matters (:attr:`mjsoft.arm.Arm.has_shear`: the stubby proto2, not sim3): two
+  lateral slides per link after the ball, stiffness κ G A/ds (Cowper's κ).
 * Slide stiffness E·A/ds and ball stiffness E·I/ds of the voided section (:attr:`mjsoft.arm.Arm.sections`:
   the annulus less the chamber holes, as the mass); every joint's damping is its stiffness times
   :func:`damping_time` (the material's loss factor at the first bending mode).
@@ -161,6 +163,7 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
         sec = arm.sections[i - 1]
         k_bend = E * sec.second_moment / ds
         k_axial = E * sec.area / ds
+        k_shear = sec.shear_coefficient * arm.material.shear_modulus * sec.area / ds
         _disc_sites(parent, i, 0, seg.actuator_radius, disc_z)
         for k in range(1, n_links + 1):
             pos = (0, 0, disc_z + ds / 2) if k == 1 else (0, 0, ds)
@@ -179,6 +182,10 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
                         stiffness=[k_bend, 0, 0], damping=[beta * k_bend, 0, 0])
             for joint in ((slide, ball) if rod.slide_first(link) else (ball, slide)):
                 body.add_joint(**joint)
+            if arm.has_shear:
+                for a, axis in (("x", (1, 0, 0)), ("y", (0, 1, 0))):
+                    body.add_joint(name=names.shear(i, k, a), type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis,
+                                   stiffness=[k_shear, 0, 0], damping=[beta * k_shear, 0, 0])
             link += 1
             body.add_geom(name=names.link(i, k), type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                           fromto=(0, 0, 0, 0, 0, max(length, 1e-4)), size=(seg.outer_diameter / 2, 0, 0),

@@ -17,6 +17,7 @@ CAMERAS = ("front", "side", "top", "oblique")
 link = lambda i, k: f"seg{i}_link{k}"                     # body of link k, and its capsule geom
 bend = lambda i, k: f"seg{i}_link{k}_bend"                # ball joint of link k (bending, torsion)
 slide = lambda i, k: f"seg{i}_link{k}_ax"                 # axial slide of link k
+shear = lambda i, k, a: f"seg{i}_link{k}_sh{a}"           # shear slide of link k along its x or y (a)
 disc = lambda i, k: f"seg{i}_disc{k}"                     # site at disc k's centre (arc length k·ds)
 chamber_site = lambda i, k, j: f"seg{i}_disc{k}_ch{j}"    # site of chamber j on disc k
 chamber = lambda i, j: f"seg{i}_ch{j}"                    # chamber tendon j, and its actuator
