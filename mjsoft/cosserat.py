@@ -313,16 +313,26 @@ def pressure_vector(arm, level: float, chamber: int = 1) -> np.ndarray:
     return np.where(np.arange(arm.n_chambers) % 3 == chamber - 1, float(level), 0.0)
 
 
-def case_loads(arm, case: str, fraction: float = 0.5, chamber: int = 1, thinning: bool = False,
+def pressure_ceiling(arm) -> float:
+    """The pressure cases' ceiling, Pa: the largest pressure the arm's calibrated map asks in the actuator box,
+    never above ``pressure_max`` (proto2's regulator allows 300 kPa, four times what its box needs)."""
+    from mjsoft.pressure_map import box_ceiling
+
+    return min(arm.pressure_max, box_ceiling(arm, "calibrated"))
+
+
+def case_loads(arm, case: str, fraction: float = 0.5, chamber: int = 1, thinning: bool | None = None,
                ceiling: float | None = None) -> dict:
     """The loads of a static case, in the MuJoCo world frame (module docstring); the pressure case puts
-    ``fraction`` × ``ceiling`` (default ``arm.pressure_max``) on chamber ``chamber`` of every segment."""
+    ``fraction`` × ``ceiling`` (default :func:`pressure_ceiling`) on chamber ``chamber`` of every segment, the
+    wall thinning as the arm's ``material.strain_law`` says (default)."""
     if case == "hanging":
         return {"gravity": (G, 0.0, 0.0)}
     if case == "standing_tip_load":
         return {"gravity": (0.0, 0.0, -G), "tip_force": (TIP_LOAD_FRACTION * arm_weight(arm), 0.0, 0.0)}
     if case == "pressure":
-        ceiling = arm.pressure_max if ceiling is None else ceiling
+        ceiling = pressure_ceiling(arm) if ceiling is None else ceiling
+        thinning = arm.material.strain_law == "incompressible" if thinning is None else thinning
         return {"pressure": pressure_vector(arm, fraction * ceiling, chamber), "thinning": thinning}
     raise MjsoftError(f"must be one of {', '.join(CASES)}; got {case!r}", key="case")
 
@@ -349,7 +359,8 @@ def reference(arm, case: str, *, n_per_segment: int = ELEMENTS, **kw) -> dict:
             return {"hz": hz, **info, "diff": lambda o, hz=hz: abs(hz - o["hz"]) / hz * 100.0}
 
         res, chk = _converged(run, MODE_CONVERGED_PCT, n_per_segment)
-        return {"case": case, "reference_hz": res["hz"], "reference_damping_ratio": None,
+        return {"case": case, "reference_hz": res["hz"],
+                "reference_damping_ratio": arm.material.loss_factor / 2,     # the material's, at any mode
                 "convergence_pct": chk["difference"], "converged": chk["ok"],
                 "elements_per_segment": chk["elements_per_segment"], "wall_s": time.perf_counter() - t0,
                 "wall_s_finest": res["wall_s"]}
@@ -366,7 +377,8 @@ def reference(arm, case: str, *, n_per_segment: int = ELEMENTS, **kw) -> dict:
            "wall_s_finest": res["wall_s"],
            "loads": {k: (v if isinstance(v, bool) else np.asarray(v).tolist()) for k, v in loads.items()}}
     if case == "pressure":
-        out.update(fraction=kw.get("fraction", 0.5), pressure_pa=float(loads["pressure"].max()))
+        out.update(fraction=kw.get("fraction", 0.5), pressure_pa=float(loads["pressure"].max()),
+                   ceiling_pa=float(loads["pressure"].max() / kw.get("fraction", 0.5)))
     return out
 
 

@@ -29,18 +29,20 @@ def test_curvature_of_planar_bends_and_its_share_per_link():
 @pytest.mark.parametrize("name", ["sim3", "proto2"])
 @pytest.mark.parametrize("n", [2, 5, 10])
 def test_joint_configuration_follows_the_modal_arc(name, n):
-    """Disc k -> k+1 is (0, 0, a) + R (0, 0, b), a = ds/2 − c + e, b = ds/2 + c. Chained: every disc has the
-    arc's frame (zero twist) and every disc spacing is the arc's chord, exactly; the chords turn off the arc
-    by about (β/2)·(e − 2c)/(ds + e), which shrinks as 1/N²."""
+    """Disc k -> k+1 is (0, 0, a) + R (0, 0, b): a = ds/2 + e, b = ds/2 with the slide first, swapped with the
+    ball first (alternating link by link). Chained: every disc has the arc's frame (zero twist) and every disc
+    spacing is the arc's chord, exactly; the chords turn off the arc by ±(β/2)·e/(ds + e), which cancel in
+    pairs: the error shrinks as 1/N²."""
     arm = load_arm(name)
     g = rod.Geometry(arm, n)
     worst = 0.0
     for q in np.random.default_rng(1).uniform(arm.q_min, arm.q_max, (5, arm.n_chambers)):
         quat, e = rod.joint_configuration(arm, q, n, g)
-        p, R, prev = np.zeros(3), np.eye(3), np.zeros(3)
+        p, R, prev, link = np.zeros(3), np.eye(3), np.zeros(3), 0
         for i in range(arm.n_segments):
-            a, b = g.half[i] - g.c[i] + e[i], g.half[i] + g.c[i]
             for k in range(1, n + 1):
+                a, b = (g.half[i] + e[i], g.half[i]) if rod.slide_first(link) else (g.half[i], g.half[i] + e[i])
+                link += 1
                 p = p + R @ (0.0, 0.0, a)
                 R = R @ _rotation(quat[i])
                 p = p + R @ (0.0, 0.0, b)
@@ -50,7 +52,8 @@ def test_joint_configuration_follows_the_modal_arc(name, n):
                 assert np.linalg.norm(p - prev) == pytest.approx(np.linalg.norm(ref[:3, 3] - ref0[:3, 3]), abs=1e-12)
                 worst = max(worst, np.linalg.norm(p - ref[:3, 3]) / arm.total_length)
                 prev = p
-    assert worst < 0.2 / n**2           # of the arm length: sim3 2.5 % at 2 links, 0.29 % at 5, 0.13 % at 10
+    print(name, n, worst)
+    assert worst < 0.2 / n**2           # of the arm length
 
 
 def test_tendon_targets_are_arc_chords_and_invert():
@@ -79,6 +82,14 @@ def test_prb_rest_shape_closed_form():
     sinc = np.where(half > 0, np.sin(half) / np.where(half > 0, half, 1.0), 1.0)
     np.testing.assert_allclose(ref_e, (two_h + e) * (1 - np.cos(half) / sinc), atol=1e-15)
     assert ref_e[0] == 0.0 and ref_quat[0].tolist() == [1.0, 0.0, 0.0, 0.0]      # no bend, no correction
+    # An incompressible wall: the ball's reference makes the bend λ^1.5 that of the linear rod, λ the link's
+    # elastic stretch (the slide less the chord correction).
+    ref_quat, ref_e2 = rod.prb_rest_shape(quat, e, two_h, thinning=1.5)
+    np.testing.assert_allclose(ref_e2, ref_e, atol=1e-15)
+    lam = 1.0 + (e - ref_e) / two_h
+    angle = beta * (1 - np.cos(beta / 2) / lam**1.5)
+    np.testing.assert_allclose(ref_quat[:, 0], np.cos(angle / 2), atol=1e-15)
+    np.testing.assert_allclose(ref_quat[:, 1:], np.sin(angle / 2)[:, None] * axis, atol=1e-15)
 
 
 def test_hermite_backbone_between_two_discs():
