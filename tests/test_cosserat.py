@@ -5,11 +5,10 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
 
 pytest.importorskip("elastica")
 
+from elastica_reference import elastica_tip  # noqa: E402
 from mjsoft import cosserat  # noqa: E402
 from mjsoft.arm import Arm, Material, Segment, cowper_shear_coefficient  # noqa: E402
 
@@ -30,25 +29,12 @@ def _EI_EA(arm):
     return E * s["I"], E * s["area"]
 
 
-def _elastica_tip(L, EI, F):
-    """Inextensible elastica, clamped at s = 0 along z, dead tip force F along x: EI θ'' = −F cos θ,
-    θ(0) = 0, θ'(L) = 0 (shooting on θ'(0)). Returns the tip (x, z)."""
-    def shoot(k0):
-        sol = solve_ivp(lambda s, y: [y[1], -F / EI * math.cos(y[0]), math.sin(y[0]), math.cos(y[0])],
-                        (0.0, L), [0.0, k0, 0.0, 0.0], rtol=1e-10, atol=1e-12)
-        return sol.y[:, -1]
-
-    k0 = brentq(lambda k: shoot(k)[1], 1e-9, F * L / EI)
-    _, _, x, z = shoot(k0)
-    return x, z
-
-
 def test_voided_section_is_isotropic_and_below_the_annulus():
     arm = _rod_arm()
     s = cosserat.section(arm)[0]
     seg = arm.segments[0]
-    assert s["area"] == pytest.approx(seg.wall_area - 3 * seg.chamber_area)
-    assert s["I"] < seg.second_moment
+    assert s["area"] == pytest.approx(seg.wall_area - 3 * seg.chamber_area) == arm.sections[0].area
+    assert s["I"] < seg.second_moment and s["I"] == arm.sections[0].second_moment
     # Cowper's coefficient: 6(1+ν)/(7+6ν) for a solid section (m = 0), about 0.53 for a thin-walled tube.
     assert cowper_shear_coefficient(1.0, 0.0, 0.3) == pytest.approx(6 * 1.3 / 8.8)
     assert cowper_shear_coefficient(1.0, 0.999, 0.3) == pytest.approx(0.53, abs=0.01)
@@ -59,7 +45,7 @@ def test_cantilever_tip_load_matches_the_large_deflection_elastica():
     L = arm.total_length
     EI, _ = _EI_EA(arm)
     F = 3.0 * EI / L**2                      # F L²/EI = 3: the tip turns by about 70°
-    x, z = _elastica_tip(L, EI, F)
+    x, z = elastica_tip(L, EI, F)
     tip, info = cosserat.static_tip(arm, N, tip_force=(F, 0.0, 0.0))
     assert info["converged"]
     assert x > 0.5 * L                       # a large deflection, far from linear beam theory's F L³/3EI = L
@@ -137,7 +123,7 @@ def test_mujoco_side_of_the_hanging_case_shares_the_reference_frame():
     mj, ref = np.array(r["mujoco_tip_m"]), np.array(r["reference_tip_m"])
     assert r["converged"] and r["convergence_pct"] < cosserat.CONVERGED_PCT and r["mujoco_steady"]
     assert r["tip_error_mm"] == pytest.approx(np.linalg.norm(mj - ref) * 1e3)
-    # Both sag along +x (gravity) by about a third of the length; they differ by the rod's stiffer section.
+    # Both sag along +x (gravity) by about a third of the length: the same section, shear and clamp.
     for tip in (mj, ref):
         assert 0.2 < tip[0] / 0.094 < 0.4 and abs(tip[1]) < 1e-6
-    assert r["tip_error_pct_length"] < 15.0
+    assert r["tip_error_pct_length"] < 0.5

@@ -61,6 +61,9 @@ def test_names_follow_the_scheme(name):
             m.geom(names.link(i, k))
             m.joint(names.bend(i, k))
             m.joint(names.slide(i, k))
+            if arm.has_shear:
+                m.joint(names.shear(i, k, "x"))
+                m.joint(names.shear(i, k, "y"))
         for k in range(0, n + 1):
             m.site(names.disc(i, k))
             for j in names.CHAMBERS:
@@ -147,9 +150,37 @@ def test_mass_from_density_and_tube_area():
     seg = arm.segments[0]
     area = seg.wall_area - 3 * arm.actuation.chambers_per_actuator * seg.chamber_area
     # The first half link of segment 1 belongs to the (massless, fixed) world.
-    expected = arm.material.density * area * (arm.total_length - 0.5 * seg.length / LengthPlant.links
-                                              + 0.5 * seg.l_mid / LengthPlant.links)
+    expected = arm.material.density * area * (arm.total_length - 0.5 * seg.length / LengthPlant.links)
     assert m.body_mass[1:].sum() == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["sim3", "proto2"])
+def test_joints_from_the_voided_section_shear_and_loss_factor(name):
+    """Stiffness of the voided section (the mass's), shear slides where shear matters (proto2), damping
+    η/ω1 × stiffness, joints mid-way between the discs with the slide order alternating."""
+    from mjsoft.model import damping_time
+
+    arm = load_arm(name)
+    n = LengthPlant.links
+    m = build_model(arm, plant="length")
+    sec, seg, E = arm.sections[0], arm.segments[0], arm.material.young_modulus
+    ds = seg.length / n
+    holes = 3 * arm.actuation.chambers_per_actuator
+    I_void = seg.second_moment - holes * (np.pi / 64 * seg.chamber_diameter**4 + seg.chamber_area * seg.actuator_radius**2 / 2)
+    beta = arm.material.loss_factor / arm.first_mode
+    assert damping_time(arm) == pytest.approx(beta)
+    for k in range(1, n + 1):
+        ball, ax = m.joint(names.bend(1, k)), m.joint(names.slide(1, k))
+        assert ball.stiffness[0] == pytest.approx(E * I_void / ds)
+        assert ax.stiffness[0] == pytest.approx(E * (seg.wall_area - holes * seg.chamber_area) / ds)
+        assert m.dof_damping[ball.dofadr[0]] == pytest.approx(beta * ball.stiffness[0])
+        assert (ax.id < ball.id) == (k % 2 == 1)            # slide first on links 1, 3, 5 (0-based 0, 2, 4)
+        assert m.body(names.link(1, k)).pos[2] == pytest.approx(ds if k > 1 else ds / 2)
+    has = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, names.shear(1, 1, "x")) >= 0
+    assert has == (name == "proto2") == arm.has_shear
+    if has:
+        k_shear = sec.shear_coefficient * arm.material.shear_modulus * sec.area / ds
+        assert m.joint(names.shear(1, 1, "y")).stiffness[0] == pytest.approx(k_shear)
 
 
 def test_straight_sim3_stands_under_gravity():

@@ -128,17 +128,67 @@ def test_planar_base_moves():
         np.testing.assert_allclose(ph.tip_position()[:2], (0.05, -0.02), atol=1e-3)
 
 
-def test_cantilever_sag_matches_euler_bernoulli():
-    """One straight segment, gravity across it: tip deflection w L^4 / (8 E I) within 5 %."""
+@pytest.mark.parametrize("shear", ["off", "on"])
+def test_cantilever_sag_matches_beam_theory(shear):
+    """One straight segment, gravity across it: tip deflection w L⁴/(8 E I), plus w L²/(2 κ G A) with shear
+    (Timoshenko), within 2 %; the voided section's I and A."""
     arm = load_arm("sim3")
-    one = dataclasses.replace(arm, segments=arm.segments[:1])
+    one = dataclasses.replace(arm, segments=arm.segments[:1], shear=shear)
     ph = SoftArmPhysics.build(one, Scene(floor=False), plant="pressure", gravity=False, links_per_segment=10)
     ph.model.opt.gravity[:] = (-9.81, 0.0, 0.0)
     assert settle(ph)[0]
-    seg = one.segments[0]
-    mass_per_length = ph.model.body_mass[1:].sum() / (seg.length + 0.5 * seg.l_mid / 10 - 0.5 * seg.length / 10)
-    expected = mass_per_length * 9.81 * seg.length**4 / (8 * one.material.young_modulus * seg.second_moment)
-    assert -ph.tip_position()[0] == pytest.approx(expected, rel=0.05)
+    seg, sec = one.segments[0], one.sections[0]
+    w = one.material.density * sec.area * 9.81
+    expected = w * seg.length**4 / (8 * one.material.young_modulus * sec.second_moment)
+    if shear == "on":
+        expected += w * seg.length**2 / (2 * sec.shear_coefficient * one.material.shear_modulus * sec.area)
+    assert -ph.tip_position()[0] == pytest.approx(expected, rel=0.02)
+
+
+def _one_segment(**kw):
+    arm = load_arm("sim3")
+    return dataclasses.replace(arm, segments=arm.segments[:1], **kw)
+
+
+def test_cantilever_tip_load_matches_the_large_deflection_elastica():
+    """A dead tip force with F L²/EI = 3 (the tip turns by about 70°), shear off: the inextensible elastica,
+    within 0.5 % of L at 10 links (linear beam theory would be off by 70 % of L)."""
+    from elastica_reference import elastica_tip
+    from mjsoft.validate_cases import _hold_tip_force
+
+    arm = _one_segment(shear="off")
+    L, sec = arm.total_length, arm.sections[0]
+    EI = arm.material.young_modulus * sec.second_moment
+    F = 3.0 * EI / L**2
+    ph = SoftArmPhysics.build(arm, Scene(floor=False), plant="pressure", gravity=False, links_per_segment=10)
+    assert _hold_tip_force(ph, np.array([F, 0.0, 0.0]))
+    x, z = elastica_tip(L, EI, F)
+    tip = ph.tip_position()
+    assert x > 0.5 * L and np.hypot(tip[0] - x, tip[2] - z) < 0.005 * L
+
+
+@pytest.mark.parametrize("law", ["incompressible", "linear"])
+def test_pressure_bends_a_segment_into_the_arc_of_its_strain_law(law):
+    """Chamber 1 at p: the segment stretches by λ = 1 + p·A/(E·A_s) and bends by φ = L0·p·A·r·λⁿ/(E·I) (n = 1.5
+    for an incompressible wall, 0 for the linear rod), an arc of length λ L0 away from chamber 1; all three at
+    p stretch it by 3 p A/(E A_s), straight. Within 0.3 % of L at 5 links."""
+    arm = _one_segment()
+    arm = dataclasses.replace(arm, material=dataclasses.replace(arm.material, strain_law=law))
+    seg, sec, E = arm.segments[0], arm.sections[0], arm.material.young_modulus
+    A, L = arm.actuator_area[0], seg.length
+    ph = SoftArmPhysics.build(arm, Scene(floor=False), plant="pressure", gravity=False)
+    p = 1.5 * E * sec.second_moment / (L * A * seg.actuator_radius)     # about 1.5 rad
+    ph.set_pressures(np.array([p, 0.0, 0.0]))
+    assert settle(ph)[0]
+    lam = 1.0 + p * A / (E * sec.area)
+    phi = L * p * A * seg.actuator_radius * lam ** (1.5 if law == "incompressible" else 0.0) / (E * sec.second_moment)
+    rho = lam * L / phi
+    arc = np.array([-rho * (1 - np.cos(phi)), 0.0, rho * np.sin(phi)])
+    assert phi > 1.0 and np.linalg.norm(ph.tip_position() - arc) < 0.003 * L
+    ph.reset()
+    ph.set_pressures(np.full(3, p))
+    assert settle(ph)[0]
+    np.testing.assert_allclose(ph.tip_position(), (0.0, 0.0, L * (1 + 3 * p * A / (E * sec.area))), atol=0.003 * L)
 
 
 def test_works_inside_a_dm_control_environment():
@@ -191,9 +241,17 @@ def test_pressure_maps():
         for i in range(arm.n_segments):
             np.testing.assert_allclose(np.linalg.inv(C[i]), cal.matrix[3 * i:3 * i + 3, 3 * i:3 * i + 3],
                                        rtol=1e-10)
-        # Pure extension: three chambers share one wall, a third of the paper's pressure.
+        # Pure extension: three chambers share one wall (voided, the paper's is the annulus): a third of the
+        # paper's pressure times A_s/A_w.
+        ratio = np.repeat([s.area / g.wall_area for s, g in zip(arm.sections, arm.segments)], 3)
         np.testing.assert_allclose(cal.pressure(np.full(arm.n_chambers, 0.01)),
-                                   paper.pressure(np.full(arm.n_chambers, 0.01)) / 3)
+                                   paper.pressure(np.full(arm.n_chambers, 0.01)) / 3 * ratio)
+        # Large strain: the bending mode needs λ^1.5 less pressure (λ = 1 + l̄/L0), the mean mode the same.
+        lam = 1.0 + q.reshape(-1, 3).mean(axis=1) / arm.L0
+        linear = dataclasses.replace(cal, thinning=0.0)
+        mean = np.repeat(q.reshape(-1, 3).mean(axis=1), 3)
+        np.testing.assert_allclose(cal.pressure(q) - cal.pressure(mean),
+                                   (linear.pressure(q) - linear.pressure(mean)) / np.repeat(lam, 3) ** 1.5)
         assert get_map(arm, "paper").name == "paper"
         assert cal.gain.shape == cal.offset.shape == cal.coupling.shape == (arm.n_chambers,)
     with pytest.raises(MjsoftError, match="pressure_map"):

@@ -52,7 +52,6 @@ def test_joint_configuration_follows_the_modal_arc(name, n):
                 assert np.linalg.norm(p - prev) == pytest.approx(np.linalg.norm(ref[:3, 3] - ref0[:3, 3]), abs=1e-12)
                 worst = max(worst, np.linalg.norm(p - ref[:3, 3]) / arm.total_length)
                 prev = p
-    print(name, n, worst)
     assert worst < 0.2 / n**2           # of the arm length
 
 
