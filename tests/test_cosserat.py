@@ -9,6 +9,7 @@ import pytest
 pytest.importorskip("elastica")
 
 from elastica_reference import elastica_tip  # noqa: E402
+
 from mjsoft import cosserat  # noqa: E402
 from mjsoft.arm import Arm, Material, Segment, cowper_shear_coefficient  # noqa: E402
 

@@ -166,7 +166,8 @@ def test_joints_from_the_voided_section_shear_and_loss_factor(name):
     sec, seg, E = arm.sections[0], arm.segments[0], arm.material.young_modulus
     ds = seg.length / n
     holes = 3 * arm.actuation.chambers_per_actuator
-    I_void = seg.second_moment - holes * (np.pi / 64 * seg.chamber_diameter**4 + seg.chamber_area * seg.actuator_radius**2 / 2)
+    I_void = seg.second_moment - holes * (np.pi / 64 * seg.chamber_diameter**4
+                                          + seg.chamber_area * seg.actuator_radius**2 / 2)
     beta = arm.material.loss_factor / arm.first_mode
     assert damping_time(arm) == pytest.approx(beta)
     for k in range(1, n + 1):

@@ -154,6 +154,7 @@ def test_cantilever_tip_load_matches_the_large_deflection_elastica():
     """A dead tip force with F L²/EI = 3 (the tip turns by about 70°), shear off: the inextensible elastica,
     within 0.5 % of L at 10 links (linear beam theory would be off by 70 % of L)."""
     from elastica_reference import elastica_tip
+
     from mjsoft.validate_cases import _hold_tip_force
 
     arm = _one_segment(shear="off")
