@@ -18,6 +18,7 @@ from mjsoft import resources
 from mjsoft.config import Table, is_finite, read_toml
 from mjsoft.errors import MjsoftError
 from mjsoft.pressure_map import MAPS
+from mjsoft.section import Section, voided_section
 
 BASES = ("fixed", "planar")
 SHEAR = ("auto", "on", "off")
@@ -42,22 +43,6 @@ def _finite(source, key, value, *, positive=False):
         raise _fail(source, key, f"must be a finite number, got {repr(value)[:40]}")
     if positive and not value > 0:
         raise _fail(source, key, f"must be positive, got {value!r}")
-
-
-def cowper_shear_coefficient(outer: float, inner: float, nu: float) -> float:
-    """Timoshenko shear coefficient of a hollow circular tube (Cowper, J. Appl. Mech. 33:335, 1966, Table 1)."""
-    m2 = (inner / outer) ** 2
-    return 6 * (1 + nu) * (1 + m2) ** 2 / ((7 + 6 * nu) * (1 + m2) ** 2 + (20 + 12 * nu) * m2)
-
-
-@dataclasses.dataclass(frozen=True)
-class Section:
-    """The voided section of a segment: the annulus (D, d) less its chamber holes; the MuJoCo rod's stiffness
-    and mass, the pressure map and the Cosserat reference all read it."""
-
-    area: float                # A, m^2
-    second_moment: float       # I about any diameter, m^4 (the holes' three-fold pattern keeps it isotropic)
-    shear_coefficient: float   # Cowper's κ of the annulus
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,15 +114,6 @@ class Segment:
     @property
     def outer_radius(self) -> float:
         return 0.5 * self.outer_diameter
-
-    def section(self, n_holes: int, poisson_ratio: float) -> Section:
-        """The section less ``n_holes`` chamber holes on radius r: I = π/64 (D⁴ − d⁴) − n (π d_c⁴/64 + A_c r²/2)
-        (parallel axes, averaged over the three-fold pattern)."""
-        a_c = self.chamber_area
-        return Section(self.wall_area - n_holes * a_c,
-                       self.second_moment - n_holes * (math.pi / 64 * self.chamber_diameter**4
-                                                       + a_c * self.actuator_radius**2 / 2),
-                       cowper_shear_coefficient(self.outer_diameter, self.inner_diameter, poisson_ratio))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -267,7 +243,7 @@ class Arm:
     def sections(self) -> tuple[Section, ...]:
         """The voided section of every segment (3 × ``chambers_per_actuator`` holes)."""
         n = 3 * self.actuation.chambers_per_actuator
-        return tuple(s.section(n, self.material.poisson_ratio) for s in self.segments)
+        return tuple(voided_section(s, n, self.material.poisson_ratio) for s in self.segments)
 
     @property
     def shear_ratio(self) -> float:

@@ -11,7 +11,8 @@ pytest.importorskip("elastica")
 from elastica_reference import elastica_tip  # noqa: E402
 
 from mjsoft import cosserat  # noqa: E402
-from mjsoft.arm import Arm, Material, Segment, cowper_shear_coefficient  # noqa: E402
+from mjsoft.arm import Arm, Material, Segment  # noqa: E402
+from mjsoft.section import cowper_shear_coefficient  # noqa: E402
 
 N = 12   # elements per segment
 
