@@ -248,6 +248,11 @@ def _classes(ea):
     return Loads, Damper
 
 
+def stepper(arm, n_per_segment: int, **loads):
+    """``run(seconds)`` of the loaded rod (the keywords of :func:`static_tip`), for timing it."""
+    return _Rod(load_arm(arm), n_per_segment, **loads).run
+
+
 def static_tip(arm, n_per_segment: int = ELEMENTS, **loads) -> tuple[np.ndarray, dict]:
     """Relaxed tip position (m, (3,)) of the clamped arm under ``loads`` (keywords of the rod: gravity,
     tip_force, tip_couple, pressure (3N,) Pa, thinning), and run facts."""

@@ -162,3 +162,51 @@ def print_table(arm_name: str, rows: list[dict]) -> None:
                   f"({r['tip_error_pct_length']:.3f} %)  (ref conv {r['convergence_mm']:.3f} mm, "
                   f"{r['elements_per_segment']} el/seg)  wall mujoco {r['mujoco_wall_s']:.2f} s "
                   f"reference {r['reference_wall_s']:.1f} s", flush=True)
+
+
+def _real_time(run, sim_seconds: float) -> float:
+    """Simulated seconds per wall second of ``run(sim_seconds)``."""
+    t0 = time.perf_counter()
+    run(sim_seconds)
+    return sim_seconds / (time.perf_counter() - t0)
+
+
+def speed_at_accuracy(arm, case: str = "hanging", *, links=(3, 5, 8, 12), elements=(2, 4, 8)) -> dict:
+    """Both rods at several resolutions on a static case: the tip error against the converged reference and the
+    speed (× real time of the loaded rod's dynamics), side by side (``mjsoft bench model --reference cosserat``)."""
+    arm = load_arm(arm)
+    ref = cosserat.reference(arm, case)
+    target = np.array(ref["reference_tip_m"])
+    loads = cosserat.case_loads(arm, case)
+    rows = []
+    for n in links:
+        tip, _ = mujoco_tip(arm, case, links_per_segment=n)
+        ph, _ = _physics(arm, loads.get("gravity", (0.0, 0.0, 0.0)), n)
+        rt = _real_time(lambda s, ph=ph: ph.step(round(s / ph.model.opt.timestep)), 2.0)
+        rows.append({"solver": "mujoco", "resolution": n, "tip_error_mm": float(np.linalg.norm(tip - target)) * 1e3,
+                     "x_real_time": rt})
+    for n in elements:
+        tip, _ = cosserat.static_tip(arm, n, **loads)
+        rows.append({"solver": "cosserat", "resolution": n, "tip_error_mm": float(np.linalg.norm(tip - target)) * 1e3,
+                     "x_real_time": _real_time(cosserat.stepper(arm, n, **loads), 0.05)})
+    return {"arm": arm.name, "case": case, "reference_elements_per_segment": ref["elements_per_segment"],
+            "rows": rows}
+
+
+def print_speed(r: dict) -> None:
+    """The speed table, then each MuJoCo row against the fastest Cosserat rod at least as accurate."""
+    print(f"{r['arm']} {r['case']}: tip error against the Cosserat rod at {r['reference_elements_per_segment']} "
+          "elements/segment (converged)")
+    print(f"  {'solver':9s} {'per seg':>7s} {'tip err mm':>10s} {'x real':>8s}")
+    for row in r["rows"]:
+        print(f"  {row['solver']:9s} {row['resolution']:7d} {row['tip_error_mm']:10.3f} {row['x_real_time']:8.2f}")
+    cos = [row for row in r["rows"] if row["solver"] == "cosserat"]
+    for row in (x for x in r["rows"] if x["solver"] == "mujoco"):
+        better = [c for c in cos if c["tip_error_mm"] <= row["tip_error_mm"]]
+        if better:
+            c = max(better, key=lambda c: c["x_real_time"])
+            ratio = row["x_real_time"] / c["x_real_time"]
+            print(f"  mujoco {row['resolution']} links ({row['tip_error_mm']:.3f} mm): {ratio:.1f}x the Cosserat rod "
+                  f"at {c['resolution']} elements ({c['tip_error_mm']:.3f} mm)")
+        else:
+            print(f"  mujoco {row['resolution']} links ({row['tip_error_mm']:.3f} mm): no Cosserat row is as accurate")

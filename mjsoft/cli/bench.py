@@ -72,6 +72,8 @@ def model(args) -> int:
     One core (the caller's process); a new random command every 20 ms of simulated time.
     ``args.quick`` shortens the timing and the validation.
     """
+    if getattr(args, "reference", None) == "cosserat":
+        return _model_against_cosserat(args)
     quick = bool(getattr(args, "quick", False))
     seconds = 0.5 if quick else 2.0
     samples = 4 if quick else 20
@@ -96,6 +98,16 @@ def model(args) -> int:
                       f"{sps:9.0f} {rt:7.1f} {v['tip_error_mm']['p95']:10.3f} "
                       f"{v['tip_error_pct_length']['p95']:9.3f}  >= {tgt:g}x {'ok' if rt >= tgt else 'MISS'}",
                       flush=True)
+    return 0
+
+
+def _model_against_cosserat(args) -> int:
+    """``bench model --reference cosserat``: the MuJoCo rod and the Cosserat rod (PyElastica) at equal tip accuracy,
+    side by side in one run, one core each in turn (:func:`mjsoft.validate_cases.speed_at_accuracy`)."""
+    from mjsoft import validate_cases
+
+    for name in (args.arm,) if args.arm else ("sim3", "proto2"):
+        validate_cases.print_speed(validate_cases.speed_at_accuracy(name))
     return 0
 
 
@@ -217,7 +229,10 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="print speed figures (kinematics, model, episode, sweep, render)")
     p.add_argument("target", choices=sorted(_TARGETS))
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
-    p.add_argument("--arm", default=None, help="arm for the kinematics benchmark (default sim3)")
+    p.add_argument("--arm", default=None, help="arm for the kinematics benchmark (default sim3); model --reference "
+                   "cosserat: one arm (default sim3 and proto2)")
+    p.add_argument("--reference", default=None, choices=("cosserat",),
+                   help="model: speed at equal tip accuracy against the Cosserat rod (pip install 'mjsoft[cosserat]')")
     p.add_argument("--links", type=argtypes.links_per_segment, default=None,
                    help="episode, sweep: links per segment of the dynamic plants (default the model's)")
     p.add_argument("--workers", type=argtypes.workers, default=None, metavar="N|auto",
