@@ -40,7 +40,9 @@ class _ConstantMap:
         return np.zeros_like(np.asarray(p, dtype=float))
 
 
-def _physics(arm, gravity, links_per_segment):
+def _physics(arm, gravity, links_per_segment, relax=False):
+    """The pressure plant behind a constant map; ``relax``: joint damping × 1/η, the first mode at ζ = ½
+    (statics do not depend on the damping, and a lightly damped rod rings past the steady rule)."""
     from mjsoft.physics import SoftArmPhysics
     from mjsoft.scene import Scene
 
@@ -48,6 +50,8 @@ def _physics(arm, gravity, links_per_segment):
     ph = SoftArmPhysics.build(arm.with_base("fixed"), Scene(floor=False), plant="pressure",
                               links_per_segment=links_per_segment, gravity=True, pressure_map=pmap)
     ph.model.opt.gravity[:] = gravity
+    if relax:
+        ph.model.dof_damping[:] /= arm.material.loss_factor
     ph.reset()
     return ph, pmap
 
@@ -80,7 +84,7 @@ def mujoco_tip(arm, case: str, *, links_per_segment=None, fraction=0.5, chamber=
     t0 = time.perf_counter()
     loads = cosserat.case_loads(arm, case, fraction=fraction, chamber=chamber, ceiling=ceiling) \
         if case == "pressure" else cosserat.case_loads(arm, case)
-    ph, pmap = _physics(arm, loads.get("gravity", (0.0, 0.0, 0.0)), links_per_segment)
+    ph, pmap = _physics(arm, loads.get("gravity", (0.0, 0.0, 0.0)), links_per_segment, relax=True)
     if case == "pressure":
         pmap.p = loads["pressure"]
         ph.set_command(np.zeros(arm.n_action))
