@@ -4,13 +4,13 @@ The whole arm is one PyElastica ``CosseratRod`` (Gazzola et al., R. Soc. open sc
 per-element section properties from the :class:`mjsoft.arm.Arm`:
 
 * **Voided section**: the annulus (D, d) less the 3 × ``chambers_per_actuator`` chamber holes, for
-  E·A, E·I, G·J, the mass and the rotary inertia alike (:func:`section`). The holes sit on a three-fold
-  symmetric pattern at radius r, so the section stays isotropic: I = π/64 (D⁴ − d⁴) − n (π d_c⁴/64 +
-  A_c r²/2). (The MuJoCo rod takes E·I and E·A from the full annulus and the mass from the voided section.)
+  E·A, E·I, G·J, the mass and the rotary inertia alike (:attr:`mjsoft.arm.Arm.sections`, the MuJoCo rod's
+  too). The holes sit on a three-fold symmetric pattern at radius r, so the section stays isotropic.
 * **Shear**: G = E / (2 (1 + ν)), with Cowper's shear coefficient of a hollow circular tube
   (J. Appl. Mech. 33:335, 1966) for the annulus' ratio m = d/D.
 * **Finite strain** is PyElastica's: the section shrinks as an element stretches (incompressible),
-  so the force is S σ / e and the couple B κ / e³ (Gazzola 2018, Sec. 2).
+  so the force is S σ / e and the couple B κ / e³ (Gazzola 2018, Sec. 2); the chamber holes thin with it
+  where the arm's ``material.strain_law`` is "incompressible" (the default).
 * **Clamp at the base**: bending lives on the Voronoi domains between element midpoints, so the first
   and last elements straddle the base and the tip (half inside, at half density): the Voronoi domains
   tile exactly [0, L], the base's domain starts at the clamp, and the tip is the last element's midpoint.
@@ -350,7 +350,8 @@ def arm_weight(arm) -> float:
 def reference(arm, case: str, *, n_per_segment: int = ELEMENTS, **kw) -> dict:
     """The Cosserat reference of one case (``hanging``, ``standing_tip_load``, ``pressure`` (``fraction`` of
     ``pressure_max``, ``chamber``, ``thinning``, ``ceiling``), ``first_mode``), converged by doubling the
-    elements; ``voided=False`` takes the stiffness from the full annulus, as the MuJoCo rod does.
+    elements; ``voided=False`` takes the stiffness from the full annulus (the MuJoCo rod's before it took the
+    voided section).
 
     Returns:
         ``reference_tip_m`` [x, y, z] (statics) or ``reference_hz`` (first_mode), the loads, the

@@ -15,7 +15,7 @@ disc k-1 and disc k: a ball joint (bending and torsion) and an axial slide (exte
   joint's bend); the order alternates link by link (:func:`mjsoft.rod.slide_first`), so those turns
   cancel in pairs and the chain has no first-order bias, stretched or not.
 * Shear (Timoshenko), where it matters (:attr:`mjsoft.arm.Arm.has_shear`: the stubby proto2, not sim3): two
-  lateral slides per link after the ball, stiffness κ G A/ds (Cowper's κ).
+  lateral slides per link before its other joints, stiffness κ G A/ds (Cowper's κ).
 * Slide stiffness E·A/ds and ball stiffness E·I/ds of the voided section (:attr:`mjsoft.arm.Arm.sections`:
   the annulus less the chamber holes, as the mass); every joint's damping is its stiffness times
   :func:`damping_time` (the material's loss factor at the first bending mode).
@@ -180,12 +180,14 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
                          stiffness=[k_axial, 0, 0], damping=[beta * k_axial, 0, 0])
             ball = dict(name=names.bend(i, k), type=mujoco.mjtJoint.mjJNT_BALL,
                         stiffness=[k_bend, 0, 0], damping=[beta * k_bend, 0, 0])
-            for joint in ((slide, ball) if rod.slide_first(link) else (ball, slide)):
+            shear = [dict(name=names.shear(i, k, a), type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis,
+                          stiffness=[k_shear, 0, 0], damping=[beta * k_shear, 0, 0])
+                     for a, axis in (("x", (1, 0, 0)), ("y", (0, 1, 0)))] if arm.has_shear else []
+            # Shear first (the parent section's frame: 0.23 % of L on proto2 hanging at 5 links, 0.32 % after the
+            # ball), then the slide and the ball in the alternating order (rod.slide_first).
+            joints = [*shear, slide, ball] if rod.slide_first(link) else [*shear, ball, slide]
+            for joint in joints:
                 body.add_joint(**joint)
-            if arm.has_shear:
-                for a, axis in (("x", (1, 0, 0)), ("y", (0, 1, 0))):
-                    body.add_joint(name=names.shear(i, k, a), type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis,
-                                   stiffness=[k_shear, 0, 0], damping=[beta * k_shear, 0, 0])
             link += 1
             body.add_geom(name=names.link(i, k), type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                           fromto=(0, 0, 0, 0, 0, max(length, 1e-4)), size=(seg.outer_diameter / 2, 0, 0),
