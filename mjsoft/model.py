@@ -14,8 +14,8 @@ disc k-1 and disc k: a ball joint (bending and torsion) and an axial slide (exte
   its ball it comes first on, so a bent chain turns its chords off the arc by about (β/2)·e/(ds + e) (β the
   joint's bend); the order alternates link by link (:func:`mjsoft.rod.slide_first`), so those turns
   cancel in pairs and the chain has no first-order bias, stretched or not.
-* Shear (Timoshenko), where it matters (:attr:`mjsoft.arm.Arm.has_shear`: the stubby proto2, not sim3): two
-  lateral slides per link before its other joints, stiffness κ G A/ds (Cowper's κ).
+* Shear (Timoshenko), where it matters (:attr:`mjsoft.arm.Arm.has_shear`: the stubby proto2, not sim3), in
+  the pressure plant: two lateral slides per link before its other joints, stiffness κ G A/ds (Cowper's κ).
 * Slide stiffness E·A/ds and ball stiffness E·I/ds of the voided section (:attr:`mjsoft.arm.Arm.sections`:
   the annulus less the chamber holes, as the mass); every joint's damping is its stiffness times
   :func:`damping_time` (the material's loss factor at the first bending mode).
@@ -155,6 +155,9 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
 
     E = arm.material.young_modulus
     beta = damping_time(arm)
+    # Shear in the pressure plant only: the length servos' tendon kink forces would shear a stubby rod off the
+    # modal shape their chamber lengths set (proto2: 14 % of L p95), and the kinematic plant writes that shape.
+    shear_on = arm.has_shear and plant == "pressure"
     disc_z = 0.0        # position of the parent's last disc along its own z axis
     link = 0            # link index over the whole chain
     for i, seg in enumerate(arm.segments, start=1):
@@ -182,7 +185,7 @@ def build_spec(arm, scene=None, *, links_per_segment: int | None = None, plant: 
                         stiffness=[k_bend, 0, 0], damping=[beta * k_bend, 0, 0])
             shear = [dict(name=names.shear(i, k, a), type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis,
                           stiffness=[k_shear, 0, 0], damping=[beta * k_shear, 0, 0])
-                     for a, axis in (("x", (1, 0, 0)), ("y", (0, 1, 0)))] if arm.has_shear else []
+                     for a, axis in (("x", (1, 0, 0)), ("y", (0, 1, 0)))] if shear_on else []
             # Shear first (the parent section's frame: 0.23 % of L on proto2 hanging at 5 links, 0.32 % after the
             # ball), then the slide and the ball in the alternating order (rod.slide_first).
             joints = [*shear, slide, ball] if rod.slide_first(link) else [*shear, ball, slide]

@@ -61,7 +61,7 @@ def test_names_follow_the_scheme(name):
             m.geom(names.link(i, k))
             m.joint(names.bend(i, k))
             m.joint(names.slide(i, k))
-            if arm.has_shear:
+            if arm.has_shear:               # the pressure plant's
                 m.joint(names.shear(i, k, "x"))
                 m.joint(names.shear(i, k, "y"))
         for k in range(0, n + 1):
@@ -162,7 +162,7 @@ def test_joints_from_the_voided_section_shear_and_loss_factor(name):
 
     arm = load_arm(name)
     n = LengthPlant.links
-    m = build_model(arm, plant="length")
+    m = build_model(arm, plant="pressure")
     sec, seg, E = arm.sections[0], arm.segments[0], arm.material.young_modulus
     ds = seg.length / n
     holes = 3 * arm.actuation.chambers_per_actuator
@@ -182,6 +182,9 @@ def test_joints_from_the_voided_section_shear_and_loss_factor(name):
     if has:
         k_shear = sec.shear_coefficient * arm.material.shear_modulus * sec.area / ds
         assert m.joint(names.shear(1, 1, "y")).stiffness[0] == pytest.approx(k_shear)
+        # Not in the length plant: its servos set the modal shape through the chamber lengths.
+        assert mujoco.mj_name2id(build_model(arm, plant="length"), mujoco.mjtObj.mjOBJ_JOINT,
+                                 names.shear(1, 1, "x")) < 0
 
 
 def test_straight_sim3_stands_under_gravity():
