@@ -27,8 +27,9 @@ _BASE_RANGE = 1.0          # m, default planar-base travel (±) on x and y (the 
 MAX_PERIOD = 0.1           # s, longest control period: each frame may step by slew_rate × period, so a long
                            # period means large pressure steps (and a slow watchdog)
 MAX_SIZE = 10.0            # m, bound on every segment dimension (a continuum arm, not a typo of units)
-LOSS_FACTOR = 0.1          # η of an unfilled silicone rubber near room temperature at a few Hz (order 0.05-0.2:
-                           # Nashif, Jones and Henderson, Vibration Damping, Wiley 1985, ch. 3); not measured
+LOSS_FACTOR = 0.2          # η: silicone rubbers near room temperature at a few Hz are of order 0.05-0.2 (Nashif,
+                           # Jones and Henderson, Vibration Damping, Wiley 1985); the top of the range: at 0.1 the
+                           # planar-base scenes go unstable under full-range base steps (4 ms). Not measured
 STRAIN_LAWS = {"incompressible": 1.5, "linear": 0.0}    # material.strain_law -> thinning exponent
 SEGMENT_KEYS = ("length", "actuator_radius", "l_min", "l_max", "outer_diameter",
                 "inner_diameter", "chamber_diameter")

@@ -188,12 +188,12 @@ def test_joints_from_the_voided_section_shear_and_loss_factor(name):
 
 
 def test_straight_sim3_stands_under_gravity():
-    """0.45 m at E = 5 MPa must stand: a tiny nudge rings down (ζ1 = η/2 = 5 %) instead of toppling."""
+    """0.45 m at E = 5 MPa must stand: a tiny nudge rings down (ζ1 = η/2 = 10 %) instead of toppling."""
     arm = load_arm("sim3")
     ph = SoftArmPhysics.build(arm, plant="pressure", gravity=True)
     ph.data.qvel[ph.model.jnt_dofadr[ph.model.joint(names.bend(1, 1)).id]] = 0.2
     swing = []
-    for _ in range(60):                                   # 6 s, about two decay times 1/(ζ1 ω1)
+    for _ in range(40):                                   # 4 s, about three decay times 1/(ζ1 ω1)
         ph.step(int(0.1 / ph.timestep()))
         swing.append(np.linalg.norm(ph.tip_position()[:2]))
     assert ph.status == "ok"

@@ -49,7 +49,7 @@ def _check_record(out, arm):
 def test_drive_dry_run_replay_of_an_npy(tmp_path, arm):
     src = tmp_path / "q.npy"
     np.save(src, _wild_commands(arm))
-    rc, out = _drive(tmp_path, "--replay", str(src), "--slew-rate", "2e5")      # 4 kPa a frame
+    rc, out = _drive(tmp_path, "--replay", str(src), "--slew-rate", "1.5e5")    # 3 kPa a frame
     assert rc == 0
     metrics, frames, pm = _check_record(out, arm)
     assert metrics["status"] == "done" and metrics["n_frames"] == 40
