@@ -18,12 +18,19 @@ from mjsoft import resources
 from mjsoft.config import Table, is_finite, read_toml
 from mjsoft.errors import MjsoftError
 from mjsoft.pressure_map import MAPS
+from mjsoft.section import Section, voided_section
 
 BASES = ("fixed", "planar")
+SHEAR = ("auto", "on", "off")
+SHEAR_AUTO = 0.01          # "auto": shear on where it adds more than this to a cantilever's tip deflection
 _BASE_RANGE = 1.0          # m, default planar-base travel (±) on x and y (the file's base_range)
 MAX_PERIOD = 0.1           # s, longest control period: each frame may step by slew_rate × period, so a long
                            # period means large pressure steps (and a slow watchdog)
 MAX_SIZE = 10.0            # m, bound on every segment dimension (a continuum arm, not a typo of units)
+LOSS_FACTOR = 0.2          # η: silicone rubbers near room temperature at a few Hz are of order 0.05-0.2 (Nashif,
+                           # Jones and Henderson, Vibration Damping, Wiley 1985); the top of the range: at 0.1 the
+                           # planar-base scenes go unstable under full-range base steps (4 ms). Not measured
+STRAIN_LAWS = {"incompressible": 1.5, "linear": 0.0}    # material.strain_law -> thinning exponent
 SEGMENT_KEYS = ("length", "actuator_radius", "l_min", "l_max", "outer_diameter",
                 "inner_diameter", "chamber_diameter")
 
@@ -117,6 +124,8 @@ class Material:
     young_modulus: float   # E, Pa
     density: float         # kg/m^3
     poisson_ratio: float
+    loss_factor: float = LOSS_FACTOR    # η = E''/E', the joints' damping (first mode ζ = η/2)
+    strain_law: str = "incompressible"  # one of STRAIN_LAWS: how the pressurised wall takes large strain
 
     def check(self, source: str | None) -> None:
         _finite(source, "material.young_modulus", self.young_modulus, positive=True)
@@ -124,6 +133,20 @@ class Material:
         _finite(source, "material.poisson_ratio", self.poisson_ratio)
         if not 0.0 <= self.poisson_ratio < 0.5:
             raise _fail(source, "material.poisson_ratio", f"must lie in [0, 0.5), got {self.poisson_ratio}")
+        _finite(source, "material.loss_factor", self.loss_factor, positive=True)
+        if self.loss_factor > 2.0:
+            raise _fail(source, "material.loss_factor", f"must not exceed 2 (ζ1 = 1), got {self.loss_factor!r}")
+        if self.strain_law not in STRAIN_LAWS:
+            raise _fail(source, "material.strain_law",
+                        f"must be one of {', '.join(STRAIN_LAWS)}; got {self.strain_law!r}")
+
+    @property
+    def thinning_exponent(self) -> float:
+        """n of the bend gain λ^n of a segment stretched by λ under pressure (:func:`mjsoft.rod.prb_rest_shape`):
+        1.5 for an incompressible wall (the chamber's push p·A/λ at r/√λ against E·I/λ² per current length;
+        uniaxial stretch of an incompressible solid, Ogden, Non-Linear Elastic Deformations, 1984),
+        0 for the linear rod."""
+        return STRAIN_LAWS[self.strain_law]
 
     @property
     def shear_modulus(self) -> float:
@@ -169,6 +192,7 @@ class Arm:
     base: str = "fixed"
     base_range: float = _BASE_RANGE     # m, planar-base travel (±) on x and y
     actuation: Actuation = Actuation()
+    shear: str = "auto"                 # Timoshenko shear slides in the rod: one of SHEAR
     source: str | None = dataclasses.field(default=None, compare=False)
 
     def __post_init__(self):
@@ -182,6 +206,8 @@ class Arm:
             raise _fail(src, "base_range", f"must not exceed {MAX_SIZE:g} m, got {self.base_range!r}")
         if not self.segments:
             raise _fail(src, "segments", "an arm needs at least one segment")
+        if self.shear not in SHEAR:
+            raise _fail(src, "shear", f"must be one of {', '.join(SHEAR)}; got {self.shear!r}")
         object.__setattr__(self, "segments", tuple(self.segments))
         for seg in self.segments:
             seg.check(src)
@@ -214,6 +240,32 @@ class Arm:
                 tuple(float(s.actuator_radius) for s in self.segments))
 
     # --- per-segment arrays (fresh copies: the object stays immutable) ------------------------
+    @functools.cached_property
+    def sections(self) -> tuple[Section, ...]:
+        """The voided section of every segment (3 × ``chambers_per_actuator`` holes)."""
+        n = 3 * self.actuation.chambers_per_actuator
+        return tuple(voided_section(s, n, self.material.poisson_ratio) for s in self.segments)
+
+    @property
+    def shear_ratio(self) -> float:
+        """Shear over bending tip deflection of the whole arm as a cantilever under a tip load (Timoshenko):
+        3 E I / (κ G A L²), of the stubbiest section. sim3 0.2 %, proto2 5 %."""
+        E, G, L = self.material.young_modulus, self.material.shear_modulus, self.total_length
+        return max(3 * E * s.second_moment / (s.shear_coefficient * G * s.area * L**2) for s in self.sections)
+
+    @property
+    def has_shear(self) -> bool:
+        """Whether the rod gets shear slides: ``shear`` "on", or "auto" where :attr:`shear_ratio` > SHEAR_AUTO."""
+        return self.shear == "on" or (self.shear == "auto" and self.shear_ratio > SHEAR_AUTO)
+
+    @property
+    def first_mode(self) -> float:
+        """ω1 of a uniform clamped beam with the arm's mean voided section, rad/s: 1.875² √(E I/(ρ A L⁴))
+        (an estimate: the joints' damping and the references' sampling read it)."""
+        EI = self.material.young_modulus * np.mean([s.second_moment for s in self.sections])
+        mu = self.material.density * np.mean([s.area for s in self.sections])
+        return 1.875**2 * math.sqrt(EI / (mu * self.total_length**4))
+
     @property
     def L0(self) -> np.ndarray:
         return np.array([s.length for s in self.segments])
@@ -280,6 +332,7 @@ def arm_from_dict(data: dict, source: str | None = None) -> Arm:
     n = top.number("segments", integer=True, positive=True)
     base = top.string("base", "fixed", choices=BASES)
     base_range = top.number("base_range", _BASE_RANGE, positive=True)
+    shear = top.string("shear", "auto", choices=SHEAR)
     seg_t = top.table("segment", required=True)
     common = {k: seg_t.number(k) for k in SEGMENT_KEYS}
     seg_t.done()
@@ -302,7 +355,9 @@ def arm_from_dict(data: dict, source: str | None = None) -> Arm:
         segments.append(Segment(**values, key_prefix=prefix))
     mat_t = top.table("material", required=True)
     material = Material(young_modulus=mat_t.number("young_modulus"), density=mat_t.number("density"),
-                        poisson_ratio=mat_t.number("poisson_ratio"))
+                        poisson_ratio=mat_t.number("poisson_ratio"),
+                        loss_factor=mat_t.number("loss_factor", LOSS_FACTOR, positive=True),
+                        strain_law=mat_t.string("strain_law", "incompressible", choices=tuple(STRAIN_LAWS)))
     mat_t.done()
     act_t = top.table("actuation")
     defaults = Actuation()
@@ -314,7 +369,7 @@ def arm_from_dict(data: dict, source: str | None = None) -> Arm:
     act_t.done()
     top.done()
     return Arm(name=name, segments=tuple(segments), material=material, base=base, base_range=base_range,
-               actuation=actuation, source=source)
+               actuation=actuation, shear=shear, source=source)
 
 
 def load_arm(name_or_path: str | pathlib.Path) -> Arm:

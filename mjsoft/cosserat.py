@@ -4,13 +4,13 @@ The whole arm is one PyElastica ``CosseratRod`` (Gazzola et al., R. Soc. open sc
 per-element section properties from the :class:`mjsoft.arm.Arm`:
 
 * **Voided section**: the annulus (D, d) less the 3 × ``chambers_per_actuator`` chamber holes, for
-  E·A, E·I, G·J, the mass and the rotary inertia alike (:func:`section`). The holes sit on a three-fold
-  symmetric pattern at radius r, so the section stays isotropic: I = π/64 (D⁴ − d⁴) − n (π d_c⁴/64 +
-  A_c r²/2). (The MuJoCo rod takes E·I and E·A from the full annulus and the mass from the voided section.)
+  E·A, E·I, G·J, the mass and the rotary inertia alike (:attr:`mjsoft.arm.Arm.sections`, the MuJoCo rod's
+  too). The holes sit on a three-fold symmetric pattern at radius r, so the section stays isotropic.
 * **Shear**: G = E / (2 (1 + ν)), with Cowper's shear coefficient of a hollow circular tube
   (J. Appl. Mech. 33:335, 1966) for the annulus' ratio m = d/D.
 * **Finite strain** is PyElastica's: the section shrinks as an element stretches (incompressible),
-  so the force is S σ / e and the couple B κ / e³ (Gazzola 2018, Sec. 2).
+  so the force is S σ / e and the couple B κ / e³ (Gazzola 2018, Sec. 2); the chamber holes thin with it
+  where the arm's ``material.strain_law`` is "incompressible" (the default).
 * **Clamp at the base**: bending lives on the Voronoi domains between element midpoints, so the first
   and last elements straddle the base and the tip (half inside, at half density): the Voronoi domains
   tile exactly [0, L], the base's domain starts at the clamp, and the tip is the last element's midpoint.
@@ -64,26 +64,13 @@ def _elastica():
     return elastica
 
 
-def cowper_shear_coefficient(outer: float, inner: float, nu: float) -> float:
-    """Timoshenko shear coefficient of a hollow circular tube (Cowper 1966, Table 1)."""
-    m2 = (inner / outer) ** 2
-    return 6 * (1 + nu) * (1 + m2) ** 2 / ((7 + 6 * nu) * (1 + m2) ** 2 + (20 + 12 * nu) * m2)
-
-
 def section(arm, voided: bool = True) -> list[dict]:
-    """Voided section of every segment: area A (m²), second moment I (m⁴), shear coefficient; the stiffness'
-    "EA_area" and "EI_I" are the same, or the full annulus' with ``voided=False`` (as the MuJoCo rod)."""
-    n_holes = 3 * arm.actuation.chambers_per_actuator
-    out = []
-    for s in arm.segments:
-        a_c = s.chamber_area
-        area = s.wall_area - n_holes * a_c
-        inertia = s.second_moment - n_holes * (math.pi / 64 * s.chamber_diameter**4 + a_c * s.actuator_radius**2 / 2)
-        out.append({"area": area, "I": inertia, "EA_area": area if voided else s.wall_area,
-                    "EI_I": inertia if voided else s.second_moment,
-                    "kappa_shear": cowper_shear_coefficient(s.outer_diameter, s.inner_diameter,
-                                                            arm.material.poisson_ratio)})
-    return out
+    """The arm's voided section of every segment (:attr:`mjsoft.arm.Arm.sections`): area A (m²), second moment
+    I (m⁴), shear coefficient; the stiffness' "EA_area" and "EI_I" are the same, or the full annulus' with
+    ``voided=False`` (the MuJoCo rod before it took the voided section)."""
+    return [{"area": v.area, "I": v.second_moment, "EA_area": v.area if voided else s.wall_area,
+             "EI_I": v.second_moment if voided else s.second_moment, "kappa_shear": v.shear_coefficient}
+            for s, v in zip(arm.segments, arm.sections)]
 
 
 def pressure_rest_strains(EA, EI, force, couple, thinning=False) -> tuple[float, float]:
@@ -154,7 +141,7 @@ class _Rod:
         self.rod, self.length = rod, float(bounds[-1])
         # Courant limit of the axial waves (element length) and of the shear-rotation mode (radius of gyration).
         self.dt = COURANT * min(le.min(), 2.0 * math.sqrt(inertia.min() / sec_l.max())) / math.sqrt(E / rho)
-        rate = 2.0 * first_mode_estimate(arm) if damping is None else damping
+        rate = 2.0 * arm.first_mode if damping is None else damping
         # Loads and damping read this dict at every step (free_vibration releases the rod through it).
         self.state = {"gravity": np.asarray(gravity, float), "tip_force": np.asarray(tip_force, float),
                       "tip_couple": np.asarray(tip_couple, float), "damping": math.exp(-rate * self.dt)}
@@ -261,6 +248,11 @@ def _classes(ea):
     return Loads, Damper
 
 
+def stepper(arm, n_per_segment: int, **loads):
+    """``run(seconds)`` of the loaded rod (the keywords of :func:`static_tip`), for timing it."""
+    return _Rod(load_arm(arm), n_per_segment, **loads).run
+
+
 def static_tip(arm, n_per_segment: int = ELEMENTS, **loads) -> tuple[np.ndarray, dict]:
     """Relaxed tip position (m, (3,)) of the clamped arm under ``loads`` (keywords of the rod: gravity,
     tip_force, tip_couple, pressure (3N,) Pa, thinning), and run facts."""
@@ -269,14 +261,6 @@ def static_tip(arm, n_per_segment: int = ELEMENTS, **loads) -> tuple[np.ndarray,
     ok, t = rod.relax()
     return rod.tip(), {"converged": ok, "relax_time_s": t, "wall_s": time.perf_counter() - t0,
                        "elements": rod.rod.n_elems, "dt": rod.dt}
-
-
-def first_mode_estimate(arm) -> float:
-    """ω1 of a uniform clamped beam with the arm's mean voided section, rad/s (damping and sampling only)."""
-    secs = section(arm)
-    EI = arm.material.young_modulus * np.mean([s["I"] for s in secs])
-    mu = arm.material.density * np.mean([s["area"] for s in secs])
-    return 1.875**2 * math.sqrt(EI / (mu * arm.total_length**4))
 
 
 def release_force(arm) -> float:
@@ -289,7 +273,7 @@ def free_vibration(arm, n_per_segment: int = ELEMENTS, periods: int = 6, voided:
     then released without damping; the frequency is from the upward zero crossings of the tip's x."""
     t0 = time.perf_counter()
     arm = load_arm(arm)
-    w1 = first_mode_estimate(arm)
+    w1 = arm.first_mode
     rod = _Rod(arm, n_per_segment, tip_force=(release_force(arm), 0.0, 0.0), voided=voided)
     rod.relax()
     rod.state["tip_force"] = np.zeros(3)
@@ -334,16 +318,26 @@ def pressure_vector(arm, level: float, chamber: int = 1) -> np.ndarray:
     return np.where(np.arange(arm.n_chambers) % 3 == chamber - 1, float(level), 0.0)
 
 
-def case_loads(arm, case: str, fraction: float = 0.5, chamber: int = 1, thinning: bool = False,
+def pressure_ceiling(arm) -> float:
+    """The pressure cases' ceiling, Pa: the largest pressure the arm's calibrated map asks in the actuator box,
+    never above ``pressure_max`` (proto2's regulator allows 300 kPa, four times what its box needs)."""
+    from mjsoft.pressure_map import box_ceiling
+
+    return min(arm.pressure_max, box_ceiling(arm, "calibrated"))
+
+
+def case_loads(arm, case: str, fraction: float = 0.5, chamber: int = 1, thinning: bool | None = None,
                ceiling: float | None = None) -> dict:
     """The loads of a static case, in the MuJoCo world frame (module docstring); the pressure case puts
-    ``fraction`` × ``ceiling`` (default ``arm.pressure_max``) on chamber ``chamber`` of every segment."""
+    ``fraction`` × ``ceiling`` (default :func:`pressure_ceiling`) on chamber ``chamber`` of every segment, the
+    wall thinning as the arm's ``material.strain_law`` says (default)."""
     if case == "hanging":
         return {"gravity": (G, 0.0, 0.0)}
     if case == "standing_tip_load":
         return {"gravity": (0.0, 0.0, -G), "tip_force": (TIP_LOAD_FRACTION * arm_weight(arm), 0.0, 0.0)}
     if case == "pressure":
-        ceiling = arm.pressure_max if ceiling is None else ceiling
+        ceiling = pressure_ceiling(arm) if ceiling is None else ceiling
+        thinning = arm.material.strain_law == "incompressible" if thinning is None else thinning
         return {"pressure": pressure_vector(arm, fraction * ceiling, chamber), "thinning": thinning}
     raise MjsoftError(f"must be one of {', '.join(CASES)}; got {case!r}", key="case")
 
@@ -356,7 +350,8 @@ def arm_weight(arm) -> float:
 def reference(arm, case: str, *, n_per_segment: int = ELEMENTS, **kw) -> dict:
     """The Cosserat reference of one case (``hanging``, ``standing_tip_load``, ``pressure`` (``fraction`` of
     ``pressure_max``, ``chamber``, ``thinning``, ``ceiling``), ``first_mode``), converged by doubling the
-    elements; ``voided=False`` takes the stiffness from the full annulus, as the MuJoCo rod does.
+    elements; ``voided=False`` takes the stiffness from the full annulus (the MuJoCo rod's before it took the
+    voided section).
 
     Returns:
         ``reference_tip_m`` [x, y, z] (statics) or ``reference_hz`` (first_mode), the loads, the
@@ -370,7 +365,8 @@ def reference(arm, case: str, *, n_per_segment: int = ELEMENTS, **kw) -> dict:
             return {"hz": hz, **info, "diff": lambda o, hz=hz: abs(hz - o["hz"]) / hz * 100.0}
 
         res, chk = _converged(run, MODE_CONVERGED_PCT, n_per_segment)
-        return {"case": case, "reference_hz": res["hz"], "reference_damping_ratio": None,
+        return {"case": case, "reference_hz": res["hz"],
+                "reference_damping_ratio": arm.material.loss_factor / 2,     # the material's, at any mode
                 "convergence_pct": chk["difference"], "converged": chk["ok"],
                 "elements_per_segment": chk["elements_per_segment"], "wall_s": time.perf_counter() - t0,
                 "wall_s_finest": res["wall_s"]}
@@ -387,7 +383,8 @@ def reference(arm, case: str, *, n_per_segment: int = ELEMENTS, **kw) -> dict:
            "wall_s_finest": res["wall_s"],
            "loads": {k: (v if isinstance(v, bool) else np.asarray(v).tolist()) for k, v in loads.items()}}
     if case == "pressure":
-        out.update(fraction=kw.get("fraction", 0.5), pressure_pa=float(loads["pressure"].max()))
+        out.update(fraction=kw.get("fraction", 0.5), pressure_pa=float(loads["pressure"].max()),
+                   ceiling_pa=float(loads["pressure"].max() / kw.get("fraction", 0.5)))
     return out
 
 
