@@ -218,16 +218,23 @@ def mfi_tip_field(p, v, p_g, r_o, prm, heading: float = 1.0) -> tuple:
     F = F_a = l_o = None
     r = math.inf
     if r_o is not None:
-        n, r = unit(*_f3(r_o))
-        if r > 0.0 and (r < prm.r_l or r < prm.r_b):
+        o = _f3(r_o)
+        n, r = unit(*o)
+        r_l, r_b = prm.r_l, prm.r_b
+        if prm.goal_relax and dist_g < prm.r_gl:
+            # Goal relaxation (not in the paper, docs/navigation.md "Goal relaxation"): in the PD region
+            # the obstacle fields act only where the tip is closer to the sensed point than the goal is.
+            d_go = math.sqrt((p0 + o[0] - g0) ** 2 + (p1 + o[1] - g1) ** 2 + (p2 + o[2] - g2) ** 2)
+            r_l, r_b = min(r_l, d_go), min(r_b, d_go)
+        if r > 0.0 and (r < r_l or r < r_b):
             l_o = artificial_current(l_a, n, prm.head_on_sin, r_g)          # (7) + head-on rule
             # Boundary following (8)-(9) with the tip's xy projection when l_o points up (Sec. IV);
             # the avoidance (10) keeps the unprojected current so it always points away.
             l_ob = l_o
             if prm.tip_current_xy == "always" or (prm.tip_current_xy == "up" and l_o[2] > 0.0):
                 l_ob = (l_o[0], l_o[1], 0.0)
-            F = boundary_field(l_a, l_ob, prm.c * boundary_gain(r, speed, prm.r_l))
-            f = repulsion_gain(r, prm.c_perp, prm.r_b)                        # (11)
+            F = boundary_field(l_a, l_ob, prm.c * boundary_gain(r, speed, r_l))
+            f = repulsion_gain(r, prm.c_perp, r_b)                            # (11)
             if prm.avoid_turn_cap and speed < prm.v_d:
                 f *= speed / prm.v_d       # slow-turning rule (docs/navigation.md, "Integration")
             F_a = avoidance_field(l_a, n, l_o, f)                            # (10)

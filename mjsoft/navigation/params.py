@@ -183,6 +183,14 @@ class MFIParams(CommonParams):
     follow_rule: bool = _flag(False)
     follow_heading: float = _positive(0.1, zero=True)   # -
     follow_exit: float = _positive(0.01, zero=True)     # m
+    # Goal relaxation (not in the paper, docs/navigation.md "Goal relaxation"): inside r_gl, r_l and r_b of
+    # (8)-(11) shrink to the goal's distance from the tip's sensed point. False: the paper's fields.
+    goal_relax: bool = _flag(False)
+    # Stuck gate and cap of the follow rule (docs/navigation.md "Concave traps: the stuck gate"): with
+    # follow_stuck > 0 following starts only once the tip has gained less than follow_exit on the goal for
+    # follow_stuck s; with follow_max > 0 it ends after follow_max s (the stuck clock restarts). 0: off.
+    follow_stuck: float = _positive(0.0, zero=True)     # s
+    follow_max: float = _positive(0.0, zero=True)       # s
 
     def _check(self) -> None:
         if self.follow_heading > 1.0:

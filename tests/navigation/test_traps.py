@@ -52,14 +52,15 @@ def test_follow_rule_backs_the_tip_out_of_a_closed_end_tube(tmp_path):
     task = tasks.load_task(path)
     ends = {}
     for rule in (True, False):
-        t = dataclasses.replace(task, controller={"mfi": {"follow_rule": rule}})
+        t = dataclasses.replace(task, controller={"mfi": {"follow_rule": rule, "follow_stuck": 0.0}})
         ends[rule], _ = run_episode(t, "mfi", seed=0, plant="kinematic", out_dir=None, log="none")
     assert ends[True]["status"] == "reached" and ends[True]["collisions"] == 0
     assert ends[False]["status"] == "timeout" and ends[False]["final_error_m"] > 0.1
 
 
 @pytest.mark.parametrize("key, value", [("follow_heading", 1.5), ("follow_heading", -0.1),
-                                        ("follow_exit", -0.01), ("follow_rule", 1)])
+                                        ("follow_exit", -0.01), ("follow_rule", 1),
+                                        ("follow_stuck", -1.0), ("follow_max", float("nan"))])
 def test_follow_rule_parameters_are_checked(key, value):
     with pytest.raises(MjsoftError, match=key):
         MFIParams.from_dict({key: value})
@@ -73,7 +74,7 @@ def test_follow_rule_weakens_the_heading_while_blocked_and_until_clear():
     from mjsoft.arm import load_arm
     from mjsoft.navigation import MFIPolicy
 
-    pol = MFIPolicy(load_arm("sim3"), params={"follow_rule": True})
+    pol = MFIPolicy(load_arm("sim3"), params={"follow_rule": True, "follow_stuck": 0.0, "follow_max": 0.0})
     prm = pol.params
     p, v, goal = np.array([0.0, 0.0, 0.45]), np.array([0.0, 0.02, 0.0]), np.array([0.2, 0.0, 0.45])
     _, free = pol.tip_field(p, v, goal, None)
@@ -90,3 +91,26 @@ def test_follow_rule_weakens_the_heading_while_blocked_and_until_clear():
     assert not closer["following"]                                            # 20 mm closer than when blocked
     off = MFIPolicy(load_arm("sim3"), params={"follow_rule": False})
     assert not off.tip_field(p, v, goal, np.array([0.02, 0.0, 0.0]))[1]["following"]
+
+
+def test_stuck_gate_starts_following_only_after_no_progress_and_the_cap_ends_it():
+    """With follow_stuck the blocked tip keeps the paper's heading until it has gained less than
+    follow_exit on the goal for follow_stuck s; with follow_max the weak heading returns after that
+    long, and following may start again only after a new stuck window."""
+    import numpy as np
+
+    from mjsoft.arm import load_arm
+    from mjsoft.navigation import MFIPolicy
+
+    pol = MFIPolicy(load_arm("sim3"), dt=0.1, params={"follow_rule": True, "follow_stuck": 1.0, "follow_max": 2.0})
+    p, v, goal = np.array([0.0, 0.0, 0.45]), np.array([0.0, 0.02, 0.0]), np.array([0.2, 0.0, 0.45])
+    blocking = np.array([0.02, 0.0, 0.0])
+    states = [pol.tip_field(p, v, goal, blocking)[1]["following"] for _ in range(60)]   # 6 s, no progress
+    first = states.index(True)
+    assert 9 <= first <= 11                                  # after 1 s without progress
+    ends = states.index(False, first)
+    assert 19 <= ends - first <= 21                          # the 2 s cap
+    assert states[ends:ends + 9] == [False] * 9 and True in states[ends + 9:ends + 12]   # a new 1 s window
+    pol.reset()
+    moving = [pol.tip_field(p + [0.002 * i, 0.0, 0.0], v, goal, blocking)[1]["following"] for i in range(60)]
+    assert not any(moving)                                   # 20 mm/s toward the goal: never stuck
