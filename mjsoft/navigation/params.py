@@ -180,17 +180,17 @@ class MFIParams(CommonParams):
     # lies toward the goal (r_o . r_g > 0 inside r_l), K_omega of (14)-(16) is scaled by follow_heading
     # until the obstacle no longer blocks and either nothing is sensed inside r_b or the tip is
     # follow_exit closer to the goal than it came while blocked. False: the paper's constant K_omega.
-    follow_rule: bool = _flag(False)
+    follow_rule: bool = _flag(True)
     follow_heading: float = _positive(0.1, zero=True)   # -
     follow_exit: float = _positive(0.01, zero=True)     # m
     # Goal relaxation (not in the paper, docs/navigation.md "Goal relaxation"): inside r_gl, r_l and r_b of
     # (8)-(11) shrink to the goal's distance from the tip's sensed point. False: the paper's fields.
-    goal_relax: bool = _flag(False)
+    goal_relax: bool = _flag(True)
     # Stuck gate and cap of the follow rule (docs/navigation.md "Concave traps: the stuck gate"): with
     # follow_stuck > 0 following starts only once the tip has gained less than follow_exit on the goal for
     # follow_stuck s; with follow_max > 0 it ends after follow_max s (the stuck clock restarts). 0: off.
-    follow_stuck: float = _positive(0.0, zero=True)     # s
-    follow_max: float = _positive(0.0, zero=True)       # s
+    follow_stuck: float = _positive(10.0, zero=True)    # s
+    follow_max: float = _positive(20.0, zero=True)      # s
 
     def _check(self) -> None:
         if self.follow_heading > 1.0:

@@ -15,7 +15,7 @@ def test_inside_r_gl_the_fields_stop_where_the_goal_is_closer_to_the_obstacle():
     p, v = np.zeros(3), np.array([0.0005, 0.0, 0.0])
     r_o = np.array([0.018, 0.0, 0.0])
     goal = np.array([0.004, 0.0, 0.003])                 # |goal - (p + r_o)| = 14.3 mm < 18 mm
-    paper, relaxed = MFIParams(), MFIParams(goal_relax=True)
+    paper, relaxed = MFIParams(goal_relax=False), MFIParams(goal_relax=True)
     _, t_paper = fields.mfi_tip_field(p, v, goal, r_o, paper)
     _, t_relax = fields.mfi_tip_field(p, v, goal, r_o, relaxed)
     assert t_paper["pd"] and np.linalg.norm(t_paper["F_a"]) > 0.0
