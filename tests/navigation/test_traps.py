@@ -46,13 +46,14 @@ active_points_per_segment = 5
 
 def test_follow_rule_backs_the_tip_out_of_a_closed_end_tube(tmp_path):
     """With the paper's constant heading gain the tip circles 2 cm off the closed end until the time
-    runs out; with the follow rule it backs out of the mouth, goes round the rim and reaches the goal."""
+    runs out; with the follow rule (behind its default stuck gate: the tip circles first) it backs out of
+    the mouth, goes round the rim and reaches the goal."""
     path = tmp_path / "cup.toml"
     path.write_text(CUP)
     task = tasks.load_task(path)
     ends = {}
     for rule in (True, False):
-        t = dataclasses.replace(task, controller={"mfi": {"follow_rule": rule, "follow_stuck": 0.0}})
+        t = dataclasses.replace(task, controller={"mfi": {"follow_rule": rule}})   # the default stuck gate
         ends[rule], _ = run_episode(t, "mfi", seed=0, plant="kinematic", out_dir=None, log="none")
     assert ends[True]["status"] == "reached" and ends[True]["collisions"] == 0
     assert ends[False]["status"] == "timeout" and ends[False]["final_error_m"] > 0.1
