@@ -260,7 +260,7 @@ def test_one_inverse_square_gain_for_the_avoidance_and_the_apf_repulsion():
 @pytest.mark.parametrize("xy", ["up", "always", "never"])
 def test_kernels_match_the_numpy_definitions(xy):
     rng = np.random.default_rng(5)
-    prm, apf = MFIParams(tip_current_xy=xy), APFParams()
+    prm, apf = MFIParams(tip_current_xy=xy, goal_relax=False), APFParams()   # the paper's fields
     for i in range(300):
         p = rng.uniform(-0.3, 0.3, 3)
         p_g = p + rng.normal(size=3) * (0.01 if i % 4 == 0 else 0.2)     # some inside r_gl (PD)

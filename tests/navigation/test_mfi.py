@@ -317,7 +317,7 @@ def test_stall_rule_frees_a_straight_arm_held_by_the_fields():
     # The paper's pure integration never leaves the start; the stall rule goes round and reaches the goal.
     goal = np.array([0.1642, 0.0507, 0.3793])
     block = [ks.Box((0.06, 0.0234, 0.4344), (0.055, 0.055, 0.055))]
-    stuck = ks.run(MFIPolicy(SIM3, params={"tip_sync": 0.0}), goal, block, steps=3000)
+    stuck = ks.run(MFIPolicy(SIM3, params={"tip_sync": 0.0, "follow_rule": False}), goal, block, steps=3000)
     freed = ks.run(MFIPolicy(SIM3), goal, block, steps=3000)
     assert stuck["first_reached"] is None and stuck["final_error"] > 0.05
     assert freed["first_reached"] is not None and freed["min_clearance"] > 0.0
@@ -337,7 +337,8 @@ def test_slow_turning_rule_lets_the_tip_settle_beside_an_obstacle():
     task = dataclasses.replace(tasks.load_task(path), duration=35.0)
     ends = {}
     for cap in (True, False):
-        t = dataclasses.replace(task, controller={"mfi": {"avoid_turn_cap": cap}})
+        # goal relaxation off: it frees this goal too (the fields stop inside the goal's clearance)
+        t = dataclasses.replace(task, controller={"mfi": {"avoid_turn_cap": cap, "goal_relax": False}})
         m, _ = run_episode(t, "mfi", seed=4, plant="kinematic", out_dir=None)
         ends[cap] = m
     assert ends[True]["status"] == "reached" and ends[True]["collisions"] == 0
