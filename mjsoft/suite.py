@@ -30,7 +30,6 @@ choose_backend()
 
 import numpy as np  # noqa: E402
 from dm_control.rl import control  # noqa: E402
-from dm_control.suite import base  # noqa: E402
 from dm_env import specs  # noqa: E402
 
 from mjsoft import kinematics, tasks  # noqa: E402
@@ -45,11 +44,16 @@ REWARD_MARGIN = 0.1            # m beyond the goal tolerance where the reward ha
 REWARD_VALUE_AT_MARGIN = 0.1   # ... this value (dm_control's rewards.tolerance, linear sigmoid)
 
 
-class Navigate(base.Task):
-    """Bring the arm tip to the goal without touching obstacles; obstacles are sensed, never given."""
+class Navigate(control.Task):
+    """Bring the arm tip to the goal without touching obstacles; obstacles are sensed, never given.
+
+    ``random``: the task's ``numpy.random.RandomState`` (or its integer seed, None: a fresh one), as in
+    dm_control's suite tasks (``dm_control.suite.base.Task``, not imported: ``dm_control.suite`` loads
+    every domain of dm_control's own suite, a second of start-up for each sweep worker).
+    """
 
     def __init__(self, task: tasks.Task, random=None):
-        super().__init__(random=random)
+        self.random = random if isinstance(random, np.random.RandomState) else np.random.RandomState(random)
         self.spec_task = task
         arm, sensing = task.arm, task.sensing
         self.points = tuple((int(a), float(b))
@@ -83,7 +87,7 @@ class Navigate(base.Task):
         self._reached_since = None
         self.reached_time = None
         self._distance = None
-        super().initialize_episode(physics)
+        self.after_step(physics)
 
     def before_step(self, action, physics: SoftArmPhysics):
         physics.set_command(action)

@@ -238,12 +238,32 @@ def run_sweep(jobs, episode_fn=run_job, *, workers=None, executor: str = "proces
     return [results[i] for i in range(len(jobs))]
 
 
+@contextlib.contextmanager
+def _main_left_out(needed) -> None:
+    """While workers spawn: they do not re-run the parent's ``__main__`` script (multiprocessing runs it
+    in each spawned child so that what it defines can be unpickled there) when nothing they are sent
+    refers to it. The ``mjsoft`` command's script imports every command module (plots, rendering):
+    seconds of a worker's start-up for nothing it runs."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if path is None or getattr(main, "__spec__", None) is not None or any(b"__main__" in pickle.dumps(x)
+                                                                          for x in needed):
+        yield
+        return
+    del main.__file__
+    try:
+        yield
+    finally:
+        main.__file__ = path
+
+
 def _run_pool(jobs, episode_fn, n: int, on_result) -> None:
     ctx = multiprocessing.get_context("spawn")
     pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
     clean, pending = False, {}
     try:
-        pending = {pool.submit(_call, episode_fn, i, job): i for i, job in enumerate(jobs)}
+        with _main_left_out([episode_fn, *jobs]):       # the workers start at the first n submits
+            pending = {pool.submit(_call, episode_fn, i, job): i for i, job in enumerate(jobs)}
         while pending:
             finished, _ = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
             for f in sorted(finished, key=pending.get):
