@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import operator
 import pathlib
 import time
 
@@ -51,7 +52,7 @@ class EpisodeMetrics:
     """
 
     def __init__(self, arm, env_task):
-        self._q_lo, self._q_hi = arm.q_min, arm.q_max
+        self._q_lo, self._q_hi = arm.q_min.tolist(), arm.q_max.tolist()
         self._env_task = env_task
 
     def on_reset(self, ts, physics) -> None:
@@ -64,12 +65,14 @@ class EpisodeMetrics:
         tip = ts.observation["tip_position"].tolist()
         self.path += math.dist(tip, self._tip)
         self._tip = tip
-        clearance = physics.min_clearance() if self._obstacles else math.inf
+        # Only a clearance below the smallest so far, or below 0 (a contact), changes a metric.
+        clearance = physics.min_clearance(max(self.clearance, 0.0)) if self._obstacles else math.inf
         contacts = clearance < 0.0
         self.collisions += int(contacts)
         self.clearance = min(self.clearance, clearance)
-        qm = ts.observation["chamber_lengths"]
-        self.violation = max(self.violation, float((self._q_lo - qm).max()), float((qm - self._q_hi).max()))
+        qm = ts.observation["chamber_lengths"].tolist()
+        self.violation = max(self.violation, max(map(operator.sub, self._q_lo, qm)),
+                             max(map(operator.sub, qm, self._q_hi)))
         if physics.status != "ok":
             self.code = steplog.DIVERGED
         elif self._env_task.reached_time is not None:

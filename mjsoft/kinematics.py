@@ -67,8 +67,10 @@ def _horner(c: tuple, x: float) -> float:
     return c[0] + x * (c[1] + x * (c[2] + x * (c[3] + x * (c[4] + x * (c[5] + x * (c[6] + x * c[7]))))))
 
 
-def _local_terms(l1: float, l2: float, l3: float, xi: float, L0: float, r: float, derivs: bool = True) -> tuple:
-    """One section's exact transform at xi and, with ``derivs``, its l-derivatives: 12 or 30 floats.
+def _local_terms(l1: float, l2: float, l3: float, xi: float, L0: float, r: float, derivs: bool = True,
+                 angular: bool = True) -> tuple:
+    """One section's exact transform at xi and, with ``derivs``, its l-derivatives: 12, 21 (``angular``
+    False: no w) or 30 floats.
 
     Layout: R (9, row-major), p (3), then dp (9: dp[row, j] = ∂p_row/∂l_j) and w (9: w[row, j] is
     the local spatial angular velocity per unit l_j, vee(∂R/∂l_j Rᵀ)).
@@ -99,11 +101,9 @@ def _local_terms(l1: float, l2: float, l3: float, xi: float, L0: float, r: float
     if series:
         dS = _horner(_SDS, sg)
         dC = _horner(_SDC, sg)
-        D = _horner(_SD, sg)
     else:
         dS = (a * ca - sa) / (2.0 * sg * a)
         dC = (a * sa - 2.0 * (1.0 - ca)) / (2.0 * sg * sg)
-        D = (a - sa) / (sg * a)
     # ∂p/∂(u, v, s), then the linear map M = ∂(u, v, s)/∂l.
     x2 = xi * xi
     su, sv = 2.0 * x2 * u, 2.0 * x2 * v
@@ -111,13 +111,16 @@ def _local_terms(l1: float, l2: float, l3: float, xi: float, L0: float, r: float
     dv0, dv1, dv2 = sx * xu * dC * sv, sx * xi * (C + v * dC * sv), sx * dS * sv
     m0, m1, mv = -2.0 / (3.0 * r), 1.0 / (3.0 * r), 1.0 / (_SQRT3 * r)
     t0, t1, t2 = p0 / (3.0 * s), p1 / (3.0 * s), p2 / (3.0 * s)
+    dp = (du0 * m0 + t0, du0 * m1 - dv0 * mv + t0, du0 * m1 + dv0 * mv + t0,
+          du1 * m0 + t1, du1 * m1 - dv1 * mv + t1, du1 * m1 + dv1 * mv + t1,
+          du2 * m0 + t2, du2 * m1 - dv2 * mv + t2, du2 * m1 + dv2 * mv + t2)
+    if not angular:
+        return pose + dp
+    D = _horner(_SD, sg) if series else (a - sa) / (sg * a)
     # Angular: ∂R/∂y Rᵀ = hat(J_l ∂omega/∂y), left Jacobian J_l = I + C W + D W² (W of Eq. (6)).
     wu0, wu1, wu2 = -xi * D * xv * xu, xi * (1.0 + D * (xu * xu - sg)), -xi * C * xv
     wv0, wv1, wv2 = -xi * (1.0 + D * (xv * xv - sg)), xi * D * xu * xv, xi * C * xu
-    return pose + (
-        du0 * m0 + t0, du0 * m1 - dv0 * mv + t0, du0 * m1 + dv0 * mv + t0,
-        du1 * m0 + t1, du1 * m1 - dv1 * mv + t1, du1 * m1 + dv1 * mv + t1,
-        du2 * m0 + t2, du2 * m1 - dv2 * mv + t2, du2 * m1 + dv2 * mv + t2,
+    return pose + dp + (
         wu0 * m0, wu0 * m1 - wv0 * mv, wu0 * m1 + wv0 * mv,
         wu1 * m0, wu1 * m1 - wv1 * mv, wu1 * m1 + wv1 * mv,
         wu2 * m0, wu2 * m1 - wv2 * mv, wu2 * m1 + wv2 * mv)
@@ -272,7 +275,7 @@ def points_and_jacobians(arm, q, points, base_xy=None, *, angular: bool = False)
             own, own_w, R = sections[i][0], sections[i][1], frames[i + 1][0]
         else:
             Rb = frames[i][0]
-            t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], xi, L0[i], r[i])
+            t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], xi, L0[i], r[i], True, angular)
             p = _offset(frames[i], t)
             own = _mat3(Rb, t[12:21])
             if angular:

@@ -111,10 +111,15 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self.plant.motions = self.motions
         self._arm_obstacles = ArmObstacles(m, links, obstacles)
         self._jacp = np.zeros((3, m.nv))
+        d = self._d       # live views of the state, taken once (each attribute read makes a new array)
+        self._qpos, self._qvel, self._act, self._warn = d.qpos, d.qvel, d.act, d.warning.number
+        self._site_xpos, self._site_xmat9, self._abs_qvel = d.site_xpos, d.site_xmat.reshape(-1), np.zeros(m.nv)
+        self._last_points = self._last_plan = None
         self._good_qpos = np.zeros(m.nq)
         self._good_qvel = np.zeros(m.nv)
         self._good_act = np.zeros(m.na)
         self._low, self._high = arm.action_bounds
+        self._planar = arm.planar
 
     def _start(self) -> None:
         """A fresh start at the rest command, chamber lags settled."""
@@ -187,14 +192,17 @@ class SoftArmPhysics(dm_mujoco.Physics):
             ValueError: wrong shape, NaN or inf. A diverged physics ignores further commands.
         """
         a = np.asarray(action, dtype=float)
-        if a.shape != (self.arm.n_action,):
+        if a.shape != self._low.shape:
             raise ValueError(f"action must have shape ({self.arm.n_action},), got {a.shape}")
         if not np.isfinite(a).all():
             raise ValueError("action contains NaN or inf")
         if self._status != "ok":
             return
-        self._command = np.minimum(np.maximum(a, self._low), self._high)      # clip
-        self.plant.apply(*self._split(self._command))
+        self._command = c = np.minimum(np.maximum(a, self._low), self._high)      # clip
+        if self._planar:
+            self.plant.apply(c[2:], c[:2])
+        else:
+            self.plant.apply(c, None)
 
     def set_pressures(self, p) -> None:
         """Channel pressures (Pa, (3N,), clipped to [0, pressure_max]) straight to the pressure plant.
@@ -209,7 +217,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
             self.plant.set_pressures(p)
 
     def _split(self, a):
-        if self.arm.planar:
+        if self._planar:
             return a[2:], a[:2]
         return a, None
 
@@ -223,34 +231,32 @@ class SoftArmPhysics(dm_mujoco.Physics):
             self.plant.advance(nstep)       # one geometric update, kinematics included
             self._stale = "com"
             return
-        warn = d.warning.number          # live view of MuJoCo's warning counters
-        if not self._healthy(warn):          # the state was broken from outside between steps
+        if not self._healthy():          # the state was broken from outside between steps
             self._diverge()
             return
-        left = int(nstep)
+        left, advance = int(nstep), self.plant.advance
         while left > 0:
             t0 = d.time
-            left -= self.plant.advance(left)
+            left -= advance(left)
             # MuJoCo resets the data on a bad qpos/qvel/qacc (time goes back, a counter goes up); RK4-like
             # blow-ups without a warning show as huge or non-finite velocities.
-            if d.time <= t0 or not self._healthy(warn):
+            if d.time <= t0 or not self._healthy():
                 self._diverge()
                 return
         self._save_good()
         self._stale = True
 
-    def _healthy(self, warn) -> bool:
-        d = self._d
+    def _healthy(self) -> bool:
         # A NaN anywhere in qvel makes the max NaN and the comparison False; a bad qpos makes MuJoCo warn.
-        return _sum(warn) == self._n_warn and _max(np.abs(d.qvel), initial=0.0) <= QVEL_MAX
+        return _sum(self._warn) == self._n_warn and \
+            _max(np.abs(self._qvel, out=self._abs_qvel), initial=0.0) <= QVEL_MAX
 
     def _save_good(self) -> None:
-        d = self._d
-        np.copyto(self._good_qpos, d.qpos)
-        np.copyto(self._good_qvel, d.qvel)
+        np.copyto(self._good_qpos, self._qpos)
+        np.copyto(self._good_qvel, self._qvel)
         if self._m.na:
-            np.copyto(self._good_act, d.act)
-        self._good_time = d.time
+            np.copyto(self._good_act, self._act)
+        self._good_time = self._d.time
 
     def _diverge(self) -> None:
         """Roll back to the last good step and freeze."""
@@ -282,13 +288,13 @@ class SoftArmPhysics(dm_mujoco.Physics):
     def tip_position(self) -> np.ndarray:
         """World position of the arm tip (last disc), m, (3,)."""
         self._sync()
-        return self._d.site_xpos[self._tip].copy()
+        return self._site_xpos[self._tip].copy()
 
     def tip_velocity(self) -> np.ndarray:
         """World velocity of the arm tip, m/s, (3,)."""
         self._sync(com=True)
         mujoco.mj_jacSite(self._m, self._d, self._jacp, None, self._tip)
-        return self._jacp @ self._d.qvel
+        return self._jacp @ self._qvel
 
     def chamber_lengths(self) -> np.ndarray:
         """Measured chamber length changes l_ij of the rod, m, (3N,) (polyline lengths, arc-corrected)."""
@@ -298,7 +304,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
     def chamber_tendon_lengths(self) -> np.ndarray:
         """Lengths of the chamber tendons (polylines through their disc sites), m, (3N,)."""
         self._sync()
-        p = self._d.site_xpos[self._ch_sites]             # (3N, N+1, 3)
+        p = self._site_xpos[self._ch_sites]             # (3N, N+1, 3)
         seg = p[:, 1:] - p[:, :-1]
         return np.sqrt(np.einsum("ijk,ijk->ij", seg, seg)).sum(axis=1)
 
@@ -312,14 +318,21 @@ class SoftArmPhysics(dm_mujoco.Physics):
         """World positions of backbone points [(section, xi), ...] (1-based sections), m, (K, 3):
         the cubic Hermite curve of the disc centres and tangents (:func:`mjsoft.rod.hermite`)."""
         self._sync()
-        key = tuple((int(a), float(b)) for a, b in points) if not isinstance(points, tuple) else points
-        plan = self._point_cache.get(key)
-        if plan is None:
-            seg, k, h = hermite_plan(key, self.arm.n_segments, self.links_per_segment)
-            plan = self._point_cache[key] = (np.concatenate([self._disc[seg, k], self._disc[seg, k + 1]]), h)
-        sites, h = plan
-        n, d = len(h), self._d
-        p, z = d.site_xpos[sites], d.site_xmat[sites][:, 2::3]      # disc z axes: the third column of xmat
+        if points is self._last_points:            # the same tuple as the last call (a task's points)
+            plan = self._last_plan
+        else:
+            key = tuple((int(a), float(b)) for a, b in points) if not isinstance(points, tuple) else points
+            plan = self._point_cache.get(key)
+            if plan is None:
+                seg, k, h = hermite_plan(key, self.arm.n_segments, self.links_per_segment)
+                sites = np.concatenate([self._disc[seg, k], self._disc[seg, k + 1]])
+                # The disc z axes: the third column of each site's xmat, as indices into the flat xmat.
+                plan = self._point_cache[key] = (sites, (9 * sites)[:, None] + np.array([2, 5, 8]), h)
+            if isinstance(points, tuple):
+                self._last_points, self._last_plan = points, plan
+        sites, axes, h = plan
+        n = len(h)
+        p, z = self._site_xpos[sites], self._site_xmat9[axes]
         return hermite(p[:n], z[:n], p[n:], z[n:], h)
 
     def backbone_point(self, section: int, xi: float) -> np.ndarray:
@@ -349,7 +362,8 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._sync()
         return self._arm_obstacles.contacts(self._d)
 
-    def min_clearance(self) -> float:
-        """Smallest signed distance between any arm link and any obstacle, m (inf without obstacles)."""
+    def min_clearance(self, bound: float = np.inf) -> float:
+        """Smallest signed distance between any arm link and any obstacle, m (inf without obstacles);
+        with ``bound``, a value at or above it wherever the distance is (see :class:`ArmObstacles`)."""
         self._sync()
-        return self._arm_obstacles.min_clearance(self._d)
+        return self._arm_obstacles.min_clearance(self._d, bound)

@@ -89,6 +89,9 @@ class Plant:
         seg = range(1, arm.n_segments + 1)
         self.act_chambers = np.array([model.actuator(names.chamber(i, j)).id for i in seg for j in names.CHAMBERS])
         self.act_base = (np.array([model.actuator(n).id for n in names.BASE_JOINTS]) if arm.planar else None)
+        ids = self.act_chambers      # written through a slice where consecutive (a view, not a scatter)
+        self._chamber_rows = slice(int(ids[0]), int(ids[-1]) + 1) if (np.diff(ids) == 1).all() else ids
+        self._ctrl = data.ctrl
 
     @staticmethod
     def add_actuators(spec, arm) -> None:
@@ -152,7 +155,7 @@ class LengthPlant(Plant):
                 _chamber_lag(a)
 
     def _chambers(self, q) -> None:
-        self.d.ctrl[self.act_chambers] = rod.tendon_targets(self.arm, q, self.joints.n_links)
+        self._ctrl[self._chamber_rows] = rod.tendon_targets(self.arm, q, self.joints.n_links)
 
 
 class KinematicPlant(LengthPlant):

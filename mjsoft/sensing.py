@@ -100,28 +100,27 @@ class ClosestPointSensor:
         reach = self.cutoff + self.margin + probe_radius
         # Only pairs that can be within reach go to mj_geomDistance (bounding-box lower bound).
         lim = reach + probe_radius
-        near = self._bounds.squared(d, points) < lim * lim                   # (G, K)
-        if not near.any():
+        ks, js = (self._bounds.squared(d, points) < lim * lim).T.nonzero()   # (point, obstacle), point-major
+        if not len(ks):
             return np.zeros((K, 3)), np.zeros(K), np.full(K, np.inf)
-        closest, valid, dist = [0.0] * (3 * K), [0.0] * K, [math.inf] * K     # filled as lists, one array each
+        found: dict = {}                                   # point -> (its smallest distance, that closest point)
         xpos = d.geom_xpos[self.probe]
         saved = xpos.copy()
-        fromto = self._fromto
+        fromto, obstacles, probe, distance = self._fromto, self.obstacles, self.probe, mujoco.mj_geomDistance
+        at = -1
+        for k, j in zip(ks.tolist(), js.tolist()):
+            if k != at:
+                xpos[:] = points[k]
+                at = k
+            r = distance(m, d, probe, obstacles[j], reach, fromto)
+            if r < reach and (k not in found or r < found[k][0]):
+                found[k] = (r, fromto[3:].tolist())
+        xpos[:] = saved
+        closest, valid, dist = [0.0] * (3 * K), [0.0] * K, [math.inf] * K     # filled as lists, one array each
         margin, cutoff, offset = self.margin, self.cutoff, probe_radius - self.margin
-        obstacles, probe = self.obstacles, self.probe
         pl = points.tolist()
-        for k, row in enumerate(near.T.tolist()):
-            if not any(row):
-                continue
-            xpos[:] = points[k]
-            best, point = math.inf, None
-            for j, hit in enumerate(row):
-                if not hit:
-                    continue
-                r = mujoco.mj_geomDistance(m, d, probe, obstacles[j], reach, fromto)
-                if r < best and r < reach:
-                    best, point = r, fromto[3:].tolist()
-            if point is None or best + offset >= cutoff:
+        for k, (best, point) in found.items():
+            if best + offset >= cutoff:
                 continue
             dist[k] = best + offset
             valid[k] = 1.0
@@ -139,7 +138,6 @@ class ClosestPointSensor:
                     gap = max(true - margin, INSIDE_DISTANCE) * sign / n
                     point = [px + gap * ox, py + gap * oy, pz + gap * oz]
             closest[3 * k:3 * k + 3] = point
-        xpos[:] = saved
         return np.array(closest).reshape(K, 3), np.array(valid), np.array(dist)
 
 
@@ -170,18 +168,26 @@ class ArmObstacles:
         return int(sum((a in links and b in obst) or (b in links and a in obst)
                        for a, b in zip(data.contact.geom1.tolist(), data.contact.geom2.tolist())))
 
-    def min_clearance(self, data: mujoco.MjData) -> float:
-        """Smallest signed distance between any arm link and any obstacle, m (inf without obstacles)."""
+    def min_clearance(self, data: mujoco.MjData, bound: float = math.inf) -> float:
+        """Smallest signed distance between any arm link and any obstacle, m (inf without obstacles).
+
+        ``bound``: only a distance below it is wanted (an episode's smallest so far): where no pair can
+        come below it, a lower bound at or above ``bound`` is returned instead, no distance computed."""
         if not len(self.obstacles):
             return math.inf
         # Pairs in the order of a lower bound (link bounding sphere to obstacle bounding box); stop once
         # the bound passes the best distance found: the exact minimum at a few mj_geomDistance calls.
         lower = np.sqrt(self._bounds.squared(data, data.geom_xpos[self._link_rows]))      # (G, L)
-        lower = (lower - self._link_rbound).ravel().tolist()
+        lower -= self._link_rbound
+        lower = lower.ravel()
+        order = lower.argsort(kind="stable")
+        first = float(lower[order[0]])
+        if first >= bound:
+            return first
         m, links, obstacles, n_links, fromto = data.model, self._links, self._obstacles, len(self._links), self._fromto
         best = math.inf
-        for idx in sorted(range(len(lower)), key=lower.__getitem__):
-            if lower[idx] >= best:
+        for idx, low in zip(order.tolist(), lower[order].tolist()):
+            if low >= best:
                 break
             o, g = divmod(idx, n_links)
             r = mujoco.mj_geomDistance(m, data, links[g], obstacles[o], DISTMAX, fromto)
