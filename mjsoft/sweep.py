@@ -11,15 +11,17 @@ one on a fresh environment (``run_episode`` reseeds the task and resets the phys
 results do not depend on which worker ran which seed. Only ``controller_us_per_step`` (a timing)
 differs from run to run.
 
-Workers start with the ``spawn`` method, never ``fork``: a forked child would inherit MuJoCo's GL
-context and the parent's threads (tqdm's monitor, Ray's). Workers ignore SIGINT; the parent owns
-Ctrl-C and SIGTERM, stops every worker at once and raises :class:`SweepInterrupted` with the
-episodes finished so far. A job that raises stops the sweep the same way, with :class:`SweepError`,
-one line naming the job.
+A pool of N is this process and N - 1 spawned workers: the caller runs episodes too, from the first
+moment, while the others start. Workers start with the ``spawn`` method, never ``fork``: a forked
+child would inherit MuJoCo's GL context and the parent's threads (tqdm's monitor, Ray's). Workers
+ignore SIGINT; the parent owns Ctrl-C and SIGTERM, stops every worker at once and raises
+:class:`SweepInterrupted` with the episodes finished so far. A job that raises stops the sweep the
+same way, with :class:`SweepError`, one line naming the job.
 """
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
 import contextlib
 import dataclasses
@@ -38,6 +40,7 @@ from typing import Any
 from mjsoft.errors import MjsoftError
 
 EXECUTORS = ("process", "ray")
+_DIED = "a worker process died (killed, or a crash in native code)"
 _CACHE: dict = {}
 _CACHE_SIZE = 8        # models kept per process (a sweep over more tasks rebuilds the oldest)
 
@@ -187,7 +190,8 @@ def run_sweep(jobs, episode_fn=run_job, *, workers=None, executor: str = "proces
     Args:
         jobs: picklable job descriptions (usually :class:`Job`). episode_fn: a module-level function
             ``job -> result`` (picklable by reference; it may use :func:`worker_cache`).
-        workers: 1 (this process, no pool; the default), N, or "auto" (every core); with Ray, the most
+        workers: 1 (this process, no pool; the default), N (this process and N - 1 spawned workers), or
+            "auto" (every core); with Ray, the most
             tasks in flight (None or "auto", the default: as many as the cluster schedules).
         executor: "process" | "ray".
         address: the Ray cluster (``ray.init(address=...)``; None: a running ``ray.init`` or a local one).
@@ -238,18 +242,24 @@ def run_sweep(jobs, episode_fn=run_job, *, workers=None, executor: str = "proces
     return [results[i] for i in range(len(jobs))]
 
 
-@contextlib.contextmanager
-def _main_left_out(needed) -> None:
-    """While workers spawn: they do not re-run the parent's ``__main__`` script (multiprocessing runs it
-    in each spawned child so that what it defines can be unpickled there) when nothing they are sent
-    refers to it. The ``mjsoft`` command's script imports every command module (plots, rendering):
-    seconds of a worker's start-up for nothing it runs."""
+def _main_unneeded(sent) -> bool:
+    """Whether spawned workers may skip re-running the parent's ``__main__`` script (multiprocessing runs it
+    in each spawned child so that what it defines can be unpickled there): a script run by path whose
+    definitions nothing ``sent`` refers to. The ``mjsoft`` command's script imports every command module
+    (plots, rendering): seconds of a worker's start-up for nothing it runs."""
     main = sys.modules.get("__main__")
-    path = getattr(main, "__file__", None)
-    if path is None or getattr(main, "__spec__", None) is not None or any(b"__main__" in pickle.dumps(x)
-                                                                          for x in needed):
+    return getattr(main, "__file__", None) is not None and getattr(main, "__spec__", None) is None and \
+        not any(b"__main__" in pickle.dumps(x) for x in sent)
+
+
+@contextlib.contextmanager
+def _main_left_out(hide: bool):
+    """While workers spawn inside the block: ``__main__`` without its ``__file__`` where ``hide``."""
+    main = sys.modules.get("__main__")
+    if not hide:
         yield
         return
+    path = main.__file__
     del main.__file__
     try:
         yield
@@ -258,21 +268,37 @@ def _main_left_out(needed) -> None:
 
 
 def _run_pool(jobs, episode_fn, n: int, on_result) -> None:
+    """n - 1 spawned workers and this process, which runs jobs too: no start-up of its own, and it works
+    while the others start (their imports and first model builds). Each worker has up to two jobs queued,
+    so it never waits for this process to finish an episode before it gets its next one."""
     ctx = multiprocessing.get_context("spawn")
-    pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
+    pool = cf.ProcessPoolExecutor(max_workers=n - 1, mp_context=ctx, initializer=_worker_init)
+    hide = _main_unneeded([episode_fn, *jobs])
+    waiting = collections.deque(enumerate(jobs))
     clean, pending = False, {}
+
+    def collect(timeout: float) -> None:
+        finished, _ = cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
+        for f in sorted(finished, key=pending.get):
+            i = pending.pop(f)
+            try:
+                item = f.result()
+            except cf.process.BrokenProcessPool:
+                item = (i, False, (_DIED, ""))
+            on_result(item)
+
     try:
-        with _main_left_out([episode_fn, *jobs]):       # the workers start at the first n submits
-            pending = {pool.submit(_call, episode_fn, i, job): i for i, job in enumerate(jobs)}
-        while pending:
-            finished, _ = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
-            for f in sorted(finished, key=pending.get):
-                i = pending.pop(f)
-                try:
-                    item = f.result()
-                except cf.process.BrokenProcessPool:
-                    item = (i, False, ("a worker process died (killed, or a crash in native code)", ""))
-                on_result(item)
+        while waiting or pending:
+            with _main_left_out(hide):        # the workers start at the first submits
+                while waiting and len(pending) < 2 * (n - 1):
+                    i, job = waiting.popleft()
+                    try:
+                        pending[pool.submit(_call, episode_fn, i, job)] = i
+                    except cf.process.BrokenProcessPool:
+                        on_result((i, False, (_DIED, "")))
+            collect(0.0 if waiting else 0.5)
+            if waiting:
+                on_result(_call(episode_fn, *waiting.popleft()))
         clean = True
     except KeyboardInterrupt:    # keep the episodes that finished while the stop came
         for f in sorted((f for f in pending if f.done() and not f.cancelled() and not f.exception()), key=pending.get):
