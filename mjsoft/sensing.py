@@ -28,6 +28,7 @@ from mjsoft._mujoco import mujoco
 
 INSIDE_DISTANCE = 1e-6   # m, where an obstacle is reported to a query point inside its inflated surface
 DISTMAX = 1.0            # m, search radius of mj_geomDistance in ArmObstacles.min_clearance()
+_min = np.minimum.reduce
 
 
 def _rows(ids: np.ndarray):
@@ -180,10 +181,10 @@ class ArmObstacles:
         lower = np.sqrt(self._bounds.squared(data, data.geom_xpos[self._link_rows]))      # (G, L)
         lower -= self._link_rbound
         lower = lower.ravel()
-        order = lower.argsort(kind="stable")
-        first = float(lower[order[0]])
+        first = float(_min(lower))
         if first >= bound:
             return first
+        order = lower.argsort(kind="stable")
         m, links, obstacles, n_links, fromto = data.model, self._links, self._obstacles, len(self._links), self._fromto
         best = math.inf
         for idx, low in zip(order.tolist(), lower[order].tolist()):
