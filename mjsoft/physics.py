@@ -113,8 +113,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         self._jacp = np.zeros((3, m.nv))
         d = self._d       # live views of the state, taken once (each attribute read makes a new array)
         self._qpos, self._qvel, self._act, self._warn = d.qpos, d.qvel, d.act, d.warning.number
-        self._site_xpos, self._site_xmat9, self._abs_qvel = d.site_xpos, d.site_xmat.reshape(-1), np.zeros(m.nv)
-        self._last_points = self._last_plan = None
+        self._site_xpos, self._site_xmat, self._abs_qvel = d.site_xpos, d.site_xmat, np.zeros(m.nv)
         self._good_qpos = np.zeros(m.nq)
         self._good_qvel = np.zeros(m.nv)
         self._good_act = np.zeros(m.na)
@@ -198,11 +197,8 @@ class SoftArmPhysics(dm_mujoco.Physics):
             raise ValueError("action contains NaN or inf")
         if self._status != "ok":
             return
-        self._command = c = np.minimum(np.maximum(a, self._low), self._high)      # clip
-        if self._planar:
-            self.plant.apply(c[2:], c[:2])
-        else:
-            self.plant.apply(c, None)
+        self._command = np.minimum(np.maximum(a, self._low), self._high)      # clip
+        self.plant.apply(*self._split(self._command))
 
     def set_pressures(self, p) -> None:
         """Channel pressures (Pa, (3N,), clipped to [0, pressure_max]) straight to the pressure plant.
@@ -318,21 +314,14 @@ class SoftArmPhysics(dm_mujoco.Physics):
         """World positions of backbone points [(section, xi), ...] (1-based sections), m, (K, 3):
         the cubic Hermite curve of the disc centres and tangents (:func:`mjsoft.rod.hermite`)."""
         self._sync()
-        if points is self._last_points:            # the same tuple as the last call (a task's points)
-            plan = self._last_plan
-        else:
-            key = tuple((int(a), float(b)) for a, b in points) if not isinstance(points, tuple) else points
-            plan = self._point_cache.get(key)
-            if plan is None:
-                seg, k, h = hermite_plan(key, self.arm.n_segments, self.links_per_segment)
-                sites = np.concatenate([self._disc[seg, k], self._disc[seg, k + 1]])
-                # The disc z axes: the third column of each site's xmat, as indices into the flat xmat.
-                plan = self._point_cache[key] = (sites, (9 * sites)[:, None] + np.array([2, 5, 8]), h)
-            if isinstance(points, tuple):
-                self._last_points, self._last_plan = points, plan
-        sites, axes, h = plan
+        key = tuple((int(a), float(b)) for a, b in points) if not isinstance(points, tuple) else points
+        plan = self._point_cache.get(key)
+        if plan is None:
+            seg, k, h = hermite_plan(key, self.arm.n_segments, self.links_per_segment)
+            plan = self._point_cache[key] = (np.concatenate([self._disc[seg, k], self._disc[seg, k + 1]]), h)
+        sites, h = plan
         n = len(h)
-        p, z = self._site_xpos[sites], self._site_xmat9[axes]
+        p, z = self._site_xpos[sites], self._site_xmat[sites][:, 2::3]      # disc z axes: xmat's third column
         return hermite(p[:n], z[:n], p[n:], z[n:], h)
 
     def backbone_point(self, section: int, xi: float) -> np.ndarray:
