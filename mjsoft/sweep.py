@@ -289,6 +289,7 @@ def _run_pool(jobs, episode_fn, n: int, on_result) -> None:
 
     try:
         while waiting or pending:
+            collect(0.0 if waiting or not pending else 0.5)
             with _main_left_out(hide):        # the workers start at the first submits
                 while waiting and len(pending) < 2 * (n - 1):
                     i, job = waiting.popleft()
@@ -296,7 +297,6 @@ def _run_pool(jobs, episode_fn, n: int, on_result) -> None:
                         pending[pool.submit(_call, episode_fn, i, job)] = i
                     except cf.process.BrokenProcessPool:
                         on_result((i, False, (_DIED, "")))
-            collect(0.0 if waiting else 0.5)
             if waiting:
                 on_result(_call(episode_fn, *waiting.popleft()))
         clean = True
