@@ -29,7 +29,7 @@ _STATUS_CODES = {"reached": steplog.REACHED, "timeout": steplog.TIMEOUT, "collis
                  "diverged": steplog.DIVERGED}
 
 
-def make_policy(controller: str, task: tasks.Task):
+def make_policy(controller: str, task: tasks.TaskSpec):
     """The named policy with the task's ``[controller]`` overrides."""
     from mjsoft.navigation import APFPolicy, MFIPolicy
 
@@ -129,7 +129,7 @@ class StepRecorder:
                         **({"mocap_pos": physics.data.mocap_pos} if physics.model.nmocap else {}))
 
 
-def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, plant: str | None = None,
+def run_episode(task: tasks.TaskSpec, controller: str = "mfi", *, seed: int = 0, plant: str | None = None,
                 out_dir: str | pathlib.Path | None = "renders", name: str | None = None,
                 params: dict | None = None, env=None, log: str = "full",
                 observers=()) -> tuple[dict, pathlib.Path | None]:
@@ -191,7 +191,7 @@ def run_episode(task: tasks.Task, controller: str = "mfi", *, seed: int = 0, pla
     return m, (writer.path if writer is not None else None)
 
 
-def model_xml(sampled: tasks.Task, physics) -> str:
+def model_xml(sampled: tasks.TaskSpec, physics) -> str:
     """MJCF of the model an episode ran on: the episode's goal and obstacles, the physics' links and step."""
     from mjsoft.model import build_spec
 
@@ -210,7 +210,7 @@ def summary_line(m: dict) -> str:
 
 
 # --- compare ----------------------------------------------------------------------------------------
-def compare(task: tasks.Task, seeds: int = 20, *, first_seed: int = 0, plant: str | None = None,
+def compare(task: tasks.TaskSpec, seeds: int = 20, *, first_seed: int = 0, plant: str | None = None,
             out_dir="renders", progress: bool = True, log: str | None = None, workers=1,
             executor: str = "process", address: str | None = None) -> tuple[dict, pathlib.Path]:
     """MFI and APF on the seeds ``first_seed .. first_seed + seeds - 1``, as a sweep (:mod:`mjsoft.sweep`).

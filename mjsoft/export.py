@@ -38,7 +38,7 @@ from mjsoft.config import read_toml
 from mjsoft.errors import MjsoftError
 from mjsoft.physics import SoftArmPhysics
 from mjsoft.scene import Scene
-from mjsoft.tasks import Task, load_task
+from mjsoft.tasks import TaskSpec, load_task
 
 FULL_DIGITS = 17         # significant digits that round-trip any double
 SCENE_FILE = "scene.xml"
@@ -51,9 +51,9 @@ _TEXT = frozenset({"name", "model", "file", "class", "childclass", "material", "
 _NUMBER = re.compile(r"[-+]?(\d+\.\d*|\.\d+|\d+)([eE][-+]?\d+)?")
 
 
-def resolve(what: str | pathlib.Path | Arm | Task) -> tuple[Arm, Task | None]:
-    """(arm, task or None) of a shipped arm or task name, an arm or task TOML, an Arm or a Task."""
-    if isinstance(what, Task):
+def resolve(what: str | pathlib.Path | Arm | TaskSpec) -> tuple[Arm, TaskSpec | None]:
+    """(arm, task or None) of a shipped arm or task name, an arm or task TOML, an Arm or a TaskSpec."""
+    if isinstance(what, TaskSpec):
         return what.arm, what
     if isinstance(what, Arm):
         return what, None
@@ -78,7 +78,7 @@ def export(what, out_dir: str | pathlib.Path, *, plant: str | None = None,
     """Write ``<arm>.xml``, ``scene.xml`` and ``README.md`` of an arm or task into ``out_dir``.
 
     Args:
-        what: a shipped arm or task name, a path to an arm or task TOML, an :class:`Arm` or a :class:`Task`.
+        what: a shipped arm or task name, a path to an arm or task TOML, an :class:`Arm` or a :class:`TaskSpec`.
         out_dir: the folder (created; the three files in it are replaced).
         plant: the plant whose actuators the file carries (default: the task's plant, a kinematic task's
             and a bare arm's ``length``).
@@ -219,7 +219,7 @@ def _text(root: ET.Element, note: str) -> str:
     return f"<!-- {note} -->\n" + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def readme(arm: Arm, task: Task | None, plant: str, n_links: int, spec, gravity: bool = True) -> str:
+def readme(arm: Arm, task: TaskSpec | None, plant: str, n_links: int, spec, gravity: bool = True) -> str:
     """The README of an export: what the files are, the arm's parameters and their sources, how the MJCF
     numbers derive from them, the meaning of ``ctrl``, and what only mjsoft does."""
     src = pathlib.Path(arm.source).name if arm.source else "an Arm built in Python"

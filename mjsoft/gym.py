@@ -89,7 +89,7 @@ class SoftArmEnv(gymnasium.Env):
     """One task of the suite as a Gymnasium environment (module doc).
 
     Args:
-        task: a shipped task name, a task TOML path or a :class:`mjsoft.tasks.Task`.
+        task: a shipped task name, a task TOML path or a :class:`mjsoft.tasks.TaskSpec`.
         plant: override the task's plant (``kinematic`` | ``length`` | ``pressure``).
         reward: ``"tolerance"`` | ``"shaped"``.
         render_mode: None | ``"rgb_array"``. camera: a model camera (``front``, ``side``, ``top``,

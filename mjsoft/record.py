@@ -111,7 +111,7 @@ class RecordWriter:
     """Writes one run record atomically. Use as a context manager::
 
         with RecordWriter("renders", default_name("plane", "mfi")) as rec:
-            rec.write_task(task)                  # a Task (its .to_toml()) or TOML text
+            rec.write_task(task)                  # a TaskSpec (its .to_toml()) or TOML text
             rec.write_params({"policy": "mfi", "seed": 0})
             rec.log.set_static(goal=scene.goal)
             for ...:
@@ -210,7 +210,7 @@ class RecordWriter:
         return self._tmp
 
     def write_task(self, task) -> pathlib.Path:
-        """Write ``task.toml`` from a Task (its ``to_toml()``) or from TOML text."""
+        """Write ``task.toml`` from a TaskSpec (its ``to_toml()``) or from TOML text."""
         text = task if isinstance(task, str) else task.to_toml()
         return _atomic_write_bytes(self._require_open() / "task.toml", text.encode())
 

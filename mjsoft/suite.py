@@ -52,9 +52,9 @@ class Navigate(control.Task):
     every domain of dm_control's own suite, a second of start-up for each sweep worker).
     """
 
-    def __init__(self, task: tasks.Task, random=None):
+    def __init__(self, task: tasks.TaskSpec, random=None):
         self.random = random if isinstance(random, np.random.RandomState) else np.random.RandomState(random)
-        self.spec_task = task
+        self.spec = task
         arm, sensing = task.arm, task.sensing
         self.points = tuple((int(a), float(b))
                             for a, b in kinematics.active_points(arm, sensing.active_points_per_segment))
@@ -73,7 +73,7 @@ class Navigate(control.Task):
     # --- episode -------------------------------------------------------------------------------
     def initialize_episode(self, physics: SoftArmPhysics):
         """Draw this episode's scene from ``self.random`` and start from the task's configuration."""
-        task = self.spec_task
+        task = self.spec
         seed = int(self.random.randint(0, 2**31 - 1))
         self.sampled = task.sample(seed) if (any(task.randomize_goal) or any(task.randomize_obstacle_position)) \
             else task
@@ -155,7 +155,7 @@ class Navigate(control.Task):
         return None
 
 
-def _move_scene(physics: SoftArmPhysics, task: tasks.Task) -> None:
+def _move_scene(physics: SoftArmPhysics, task: tasks.TaskSpec) -> None:
     """Put this episode's goal and obstacles in place (static world geoms: their model poses; moving
     ones: their paths, followed by the physics every step)."""
     physics.named.model.site_pos["goal"] = task.goal
@@ -166,10 +166,10 @@ def _move_scene(physics: SoftArmPhysics, task: tasks.Task) -> None:
             physics.motions.place(k, ob.position, ob.motion)
 
 
-def make_environment(task: tasks.Task, random=None, plant: str | None = None, time_limit: float | None = None,
+def make_environment(task: tasks.TaskSpec, random=None, plant: str | None = None, time_limit: float | None = None,
                      links_per_segment: int | None = None, gravity: bool = True,
                      environment_kwargs: dict | None = None) -> control.Environment:
-    """A dm_control Environment for a :class:`mjsoft.tasks.Task`."""
+    """A dm_control Environment for a :class:`mjsoft.tasks.TaskSpec`."""
     task = task.with_plant(plant)
     physics = SoftArmPhysics.build(task.arm, task.scene, plant=task.plant, links_per_segment=links_per_segment,
                                    gravity=gravity)

@@ -48,7 +48,7 @@ _CACHE_SIZE = 8        # models kept per process (a sweep over more tasks rebuil
 @dataclasses.dataclass(frozen=True)
 class Job:
     """One episode: a shipped task name, a task TOML path, a task dict (the TOML's tables) or a
-    :class:`mjsoft.tasks.Task`, the controller ("mfi" | "apf"), the plant (None: the task's), the
+    :class:`mjsoft.tasks.TaskSpec`, the controller ("mfi" | "apf"), the plant (None: the task's), the
     seed, and options: ``duration`` (s, overrides the task's), ``links_per_segment``, ``out`` (folder
     for the record; on a cluster a folder every node shares; None or absent: no record), ``log``
     (the record's level, :data:`mjsoft.episode.LOG_LEVELS`; default "full"), ``name`` (the record
@@ -109,7 +109,7 @@ def cache_key(task) -> str:
 def _build(job: Job):
     from mjsoft import suite, tasks
 
-    task = job.task if isinstance(job.task, tasks.Task) else \
+    task = job.task if isinstance(job.task, tasks.TaskSpec) else \
         tasks.task_from_dict(job.task) if isinstance(job.task, dict) else tasks.load_task(job.task)
     task = task.with_plant(job.plant)
     if job.options.get("duration") is not None:

@@ -1,4 +1,4 @@
-"""Task definitions: tasks/*.toml (schema in tasks/README.md) → a validated, frozen :class:`Task`.
+"""Task definitions: tasks/*.toml (schema in tasks/README.md) → a validated, frozen :class:`TaskSpec`.
 
 A task names an arm, a base, a plant, a start configuration, a goal, obstacles, optional per-seed
 randomisation and optional controller overrides. Any mistake in a file is one MjsoftError naming
@@ -28,7 +28,7 @@ MIN_CONTROL_DT = 0.001   # s: the physics runs whole steps of at most the plant'
 
 
 @dataclasses.dataclass(frozen=True)
-class Task:
+class TaskSpec:
     """One navigation task. Positions in the world frame, arm base at the origin pointing +z."""
 
     name: str
@@ -55,7 +55,7 @@ class Task:
         """The nominal scene (no randomisation)."""
         return Scene(obstacles=self.obstacles, goal=self.goal, goal_tolerance=self.tolerance)
 
-    def sample(self, random) -> Task:
+    def sample(self, random) -> TaskSpec:
         """This task with the ``[randomize]`` half-ranges drawn once from ``random`` (seed or Generator)."""
         rng = random if isinstance(random, np.random.Generator) else np.random.default_rng(random)
         goal = np.asarray(self.goal) + rng.uniform(-1, 1, 3) * np.asarray(self.randomize_goal)
@@ -64,7 +64,7 @@ class Task:
         return dataclasses.replace(self, goal=tuple(float(x) for x in goal), obstacles=obstacles,
                                    randomize_goal=(0.0, 0.0, 0.0), randomize_obstacle_position=(0.0, 0.0, 0.0))
 
-    def with_plant(self, plant: str | None) -> Task:
+    def with_plant(self, plant: str | None) -> TaskSpec:
         if plant is None:
             return self
         if plant not in PLANTS:
@@ -168,7 +168,7 @@ def _check_reach(arm: Arm, goal, rand_goal, tolerance: float, goal_t: Table) -> 
                            f"({reach:.3f} m: every segment straight at l_max)")
 
 
-def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path | None = None) -> Task:
+def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path | None = None) -> TaskSpec:
     """Validate the parsed TOML of a task file (schema: tasks/README.md)."""
     top = Table(data, source)
     name = top.string("name")
@@ -235,7 +235,7 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
     controller = _controller_overrides(top.table("controller"), sensing)
     top.done()
     _check_reach(arm, goal, rand_goal, tolerance, goal_t)
-    return Task(name=name, arm=arm, arm_ref=str(arm_ref if arm_path.parent == resources.models_dir()
+    return TaskSpec(name=name, arm=arm, arm_ref=str(arm_ref if arm_path.parent == resources.models_dir()
                                                     else arm_path.resolve()),
                 plant=plant, duration=duration, control_dt=control_dt, start_q=tuple(start_q),
                 start_base=tuple(start_base), goal=tuple(goal), tolerance=tolerance, obstacles=tuple(obstacles),
@@ -243,13 +243,13 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
                 settle_time=settle_time, sensing=sensing, sensing_noise=sensing_noise, source=source)
 
 
-def load_task(name_or_path: str | pathlib.Path) -> Task:
+def load_task(name_or_path: str | pathlib.Path) -> TaskSpec:
     """A shipped task by name (``plane``, ...) or any task TOML by path.
 
     Raises:
         MjsoftError: unknown name, unreadable file, or any invalid key (file, key and reason).
     """
-    if isinstance(name_or_path, Task):
+    if isinstance(name_or_path, TaskSpec):
         return name_or_path
     path = resources.find(name_or_path, resources.tasks_dir(), "task")
     return task_from_dict(read_toml(path), source=str(path), base_dir=path.parent)

@@ -143,7 +143,7 @@ def view_task(task, controller: str = "mfi", plant: str | None = None, seed: int
     """Run ``controller`` on ``task`` live in the passive viewer, with the sensed points drawn.
 
     Args:
-        task: a shipped task name, a task TOML path or a :class:`mjsoft.tasks.Task`.
+        task: a shipped task name, a task TOML path or a :class:`mjsoft.tasks.TaskSpec`.
         controller: ``mfi`` | ``apf``. plant: override the task's plant. seed: the episode's seed
             (the scene ``mjsoft run --seed`` draws).
         duration: stop after this much simulated time, s (None: at the episode's end, then hold

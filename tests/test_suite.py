@@ -40,7 +40,7 @@ def test_observations_match_spec_and_are_finite(domain, task):
             obs_spec[name].validate(value)
             assert np.all(np.isfinite(value)), name
         ts = env.step(action)
-    arm = env.task.spec_task.arm
+    arm = env.task.spec.arm
     M = len(env.task.points)
     assert ts.observation["sensed_points"].shape == (1 + M, 3)
     assert ts.observation["chamber_lengths"].shape == (arm.n_chambers,)
@@ -52,18 +52,18 @@ def test_the_environment_and_every_policy_sense_alike(domain, task):
     from mjsoft.episode import make_policy
 
     env = _env(domain, task, "kinematic")
-    spec_task = env.task.spec_task
-    assert env.task.cutoff == spec_task.sensing.range
+    spec = env.task.spec
+    assert env.task.cutoff == spec.sensing.range
     for controller in ("mfi", "apf"):
-        pol = make_policy(controller, spec_task)
-        assert pol.sensing == spec_task.sensing and tuple(pol.points) == env.task.points
+        pol = make_policy(controller, spec)
+        assert pol.sensing == spec.sensing and tuple(pol.points) == env.task.points
 
 
 @pytest.mark.parametrize("domain,task", TASKS)
 def test_action_spec_from_the_arm(domain, task):
     env = _env(domain, task, "kinematic")
     spec = env.action_spec()
-    arm = env.task.spec_task.arm
+    arm = env.task.spec.arm
     assert isinstance(spec, specs.BoundedArray) and spec.shape == (arm.n_action,)
     np.testing.assert_allclose(spec.minimum[-arm.n_chambers:], arm.q_min)
     np.testing.assert_allclose(spec.maximum[-arm.n_chambers:], arm.q_max)
@@ -84,7 +84,7 @@ def test_deterministic_under_a_seed(domain, task, plant):
 
     np.testing.assert_array_equal(rollout(3), rollout(3))
     env = _env(domain, task, plant, seed=3)
-    if any(env.task.spec_task.randomize_goal):
+    if any(env.task.spec.randomize_goal):
         assert not np.array_equal(rollout(3)[:3], rollout(4)[:3])  # the seed moves the goal
 
 

@@ -50,7 +50,7 @@ def test_worker_builds_each_model_once_per_key():
     assert task.plant == "kinematic" and task.duration == 0.1
     sweep.run_sweep(_jobs([0.1]), progress=False)
     assert list(sweep._CACHE.values()) == [(task, env)], "the same environment served the new seeds"
-    # a loaded Task (what compare sends), each job its own unpickled copy as a worker gets it: one build
+    # a loaded TaskSpec (what compare sends), each job its own unpickled copy as a worker gets it: one build
     import pickle
 
     sweep._CACHE.clear()
