@@ -230,8 +230,8 @@ def task_from_dict(data: dict, source: str | None = None, base_dir: pathlib.Path
     sense_t = top.table("sensing")
     sense_t.used.update(sense_t.data)
     sensing_noise = sensing_noise_from_table(sense_t)
-    sensing = _checked(Sensing, {k: v for k, v in sense_t.data.items() if k not in SENSING_KEYS}, sense_t,
-                       sense_t.prefix)
+    sensing = _checked(Sensing, {k: v for k, v in sense_t.data.items() if k not in SENSING_KEYS}
+                       | dataclasses.asdict(sensing_noise), sense_t, sense_t.prefix)
     controller = _controller_overrides(top.table("controller"), sensing)
     top.done()
     _check_reach(arm, goal, rand_goal, tolerance, goal_t)

@@ -114,6 +114,16 @@ class Sensing(_Checked):
     range: float = _positive(0.06)          # m, r_l2: the sensing cutoff; lambda_b = 0 beyond, Eq. (25)
     margin: float | None = dataclasses.field(default=None, metadata={"check": "optional"})
     # m obstacle inflation seen by the sensor; None: the arm's outer radius + 8 mm (mjsoft.suite)
+    # What the sensor gets wrong ([sensing] noise, latency, dropout; applied by mjsoft.motion.SensingDelay):
+    # the policy reads them only to switch on its sensing filter (docs/navigation.md "Sensing filter").
+    noise: float = _positive(0.0, zero=True)     # m, std of the Gaussian on each coordinate of a sensed point
+    latency: float = _positive(0.0, zero=True)   # s, age of the points the policy sees
+    dropout: float = _positive(0.0, zero=True)   # -, probability a sensed point is missing for a step
+
+    @property
+    def imperfect(self) -> bool:
+        """Whether the task declares any noise, latency or dropout."""
+        return bool(self.noise or self.latency or self.dropout)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,6 +201,9 @@ class MFIParams(CommonParams):
     # follow_stuck s; with follow_max > 0 it ends after follow_max s (the stuck clock restarts). 0: off.
     follow_stuck: float = _positive(10.0, zero=True)    # s
     follow_max: float = _positive(20.0, zero=True)      # s
+    # Sensing filter (not in the paper, docs/navigation.md "Sensing filter"): only where the task declares
+    # noise, latency or dropout, hold, low-pass and gate the sensed points and widen the guard's clearance.
+    sense_filter: bool = _flag(True)
 
     def _check(self) -> None:
         if self.follow_heading > 1.0:

@@ -24,6 +24,7 @@ from mjsoft.errors import MjsoftError
 from mjsoft.navigation import fields
 from mjsoft.navigation.params import CommonParams, Sensing
 from mjsoft.navigation.redundancy import blend_weight, guard_project, resolve
+from mjsoft.navigation.sense_filter import SenseFilter
 
 _KEYS = ("tip_position", "chamber_lengths", "goal", "body_points", "sensed_points", "sensed_valid")
 
@@ -62,6 +63,10 @@ class ReactivePolicy:
         self._q_hi_l = np.asarray(hi, float).tolist()
         self._l_mid_l = np.broadcast_to(np.asarray(arm.l_mid, float), (arm.n_chambers,)).tolist()
         self.tip_only = prm.mode == "tip_only" or (prm.mode == "auto" and arm.n_segments < 3)
+        # Sensing filter: built only where the task declares imperfect sensing (noise-free runs untouched).
+        use = getattr(prm, "sense_filter", False) and self.sensing.imperfect
+        self._filter = SenseFilter(self.sensing, prm.v_body_max) if use else None
+        self._margin = self._filter.margin if use else 0.0   # m the guard adds to its clearance
         self.reset()
 
     # --- to be supplied by the subclass --------------------------------------------------------
@@ -84,6 +89,8 @@ class ReactivePolicy:
         self._qdot = np.zeros(self.n)
         self._warm = None              # working set of the last box problem (warm start)
         self.last_info: dict = {}
+        if self._filter is not None:
+            self._filter.reset()
 
     @property
     def commanded(self) -> np.ndarray | None:
@@ -123,8 +130,11 @@ class ReactivePolicy:
         p_g = np.asarray(obs["goal"], float)
         sensed = np.asarray(obs["sensed_points"], float)
         body = np.asarray(obs["body_points"], float)
+        valid = np.asarray(obs["sensed_valid"], float) > 0.5
+        if self._filter is not None:
+            sensed, valid = self._filter(sensed, valid)
         ql = self._q.tolist()
-        r_o_tip, k, r_body, guarded = self._sense(p, body, sensed, np.asarray(obs["sensed_valid"], float) > 0.5)
+        r_o_tip, k, r_body, guarded = self._sense(p, body, sensed, valid)
         J_t, J_b, guard_rows = self._jacobians(k, guarded)
         F_t, terms = self._tip_task(p, p_g, r_o_tip)
         pdot_b, lam_b, bterms = self._body_task(k, r_body, J_b, body, sensed, p, p_g)
@@ -262,7 +272,7 @@ class ReactivePolicy:
         for i, r_i, J_i in guard_rows:
             n_o = (sensed[1 + i] - body[i]) / max(r_i, 1e-9)
             G.append(J_i.T @ n_o)
-            b.append(prm.K_guard * (r_i - prm.r_guard if i == k else r_i))
+            b.append(prm.K_guard * (r_i - prm.r_guard if i == k else r_i) - prm.K_guard * self._margin)
         G, b = np.array(G), np.array(b)
         excess = G @ qdot - b
         guard = float(excess.max())

@@ -1,0 +1,51 @@
+"""Sensing filter: off (not even built) for noise-free sensing, and what it does to noisy, late, missing points."""
+
+import numpy as np
+
+from mjsoft import load_arm
+from mjsoft.navigation import MFIParams, MFIPolicy, Sensing
+from mjsoft.navigation.sense_filter import ALPHA, HOLD, SenseFilter
+
+
+def test_noise_free_sensing_builds_no_filter_and_declared_noise_does():
+    arm = load_arm("sim3")
+    assert MFIPolicy(arm, sensing=Sensing())._filter is None
+    assert MFIPolicy(arm, sensing=Sensing(noise=0.002), params={"sense_filter": False})._filter is None
+    noisy = MFIPolicy(arm, sensing=Sensing(noise=0.002, latency=0.05))
+    # margin: 3 sigma of the filtered noise + one latency at v_body_max
+    expect = 3 * 0.002 * np.sqrt(ALPHA / (2 - ALPHA)) + 0.05 * MFIParams().v_body_max
+    assert noisy._filter is not None and np.isclose(noisy._margin, expect)
+
+
+def test_filter_cuts_the_noise_on_a_slowly_sliding_point_and_follows_it():
+    """A sensed point sliding at 0.2 mm/step with 2 mm noise per coordinate: the filtered error is well
+    below the raw one (the low-pass' lag included)."""
+    rng = np.random.default_rng(0)
+    f = SenseFilter(Sensing(noise=0.002), v_body_max=0.05)
+    truth = np.array([[0.0002 * k, 0.0, 0.05] for k in range(400)])
+    raw_err, filt_err = [], []
+    for k, x in enumerate(truth):
+        z = x + rng.normal(0.0, 0.002, 3)
+        est, valid = f(z[None, :], np.array([True]))
+        assert valid[0]
+        if k > 20:
+            raw_err.append(np.linalg.norm(z - x))
+            filt_err.append(np.linalg.norm(est[0] - x))
+    assert np.mean(filt_err) < 0.6 * np.mean(raw_err)
+
+
+def test_dropped_points_are_held_a_few_steps_and_a_far_jump_restarts_the_estimate():
+    f = SenseFilter(Sensing(noise=0.001, dropout=0.1), v_body_max=0.05)
+    p = np.array([[0.0, 0.0, 0.1], [0.0, 0.0, 0.2]])
+    f(p, np.array([True, True]))
+    gone = np.array([p[0], [np.nan] * 3])
+    for _ in range(HOLD):
+        est, valid = f(gone, np.array([True, False]))
+        assert valid.all()
+        np.testing.assert_array_equal(est, p)                         # the missing one held at its estimate
+    _, valid = f(gone, np.array([True, False]))
+    assert not valid[1]                                               # held too long: not sensed
+    far = p + np.array([0.05, 0.0, 0.0])
+    est, valid = f(far, np.array([True, True]))
+    np.testing.assert_array_equal(est, far)                           # another obstacle: taken at once
+    assert valid.all()
