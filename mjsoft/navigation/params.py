@@ -203,7 +203,7 @@ class MFIParams(CommonParams):
     follow_max: float = _positive(20.0, zero=True)      # s
     # Sensing filter (not in the paper, docs/navigation.md "Sensing filter"): only where the task declares
     # noise, latency or dropout, hold, low-pass and gate the sensed points and widen the guard's clearance.
-    sense_filter: bool = _flag(True)
+    sense_filter: bool = _flag(False)
 
     def _check(self) -> None:
         if self.follow_heading > 1.0:

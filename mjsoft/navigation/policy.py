@@ -132,7 +132,7 @@ class ReactivePolicy:
         body = np.asarray(obs["body_points"], float)
         valid = np.asarray(obs["sensed_valid"], float) > 0.5
         if self._filter is not None:
-            sensed, valid = self._filter(sensed, valid)
+            sensed, valid = self._filter(sensed, valid, np.vstack([p, body]))
         ql = self._q.tolist()
         r_o_tip, k, r_body, guarded = self._sense(p, body, sensed, valid)
         J_t, J_b, guard_rows = self._jacobians(k, guarded)

@@ -11,7 +11,8 @@ def test_noise_free_sensing_builds_no_filter_and_declared_noise_does():
     arm = load_arm("sim3")
     assert MFIPolicy(arm, sensing=Sensing())._filter is None
     assert MFIPolicy(arm, sensing=Sensing(noise=0.002), params={"sense_filter": False})._filter is None
-    noisy = MFIPolicy(arm, sensing=Sensing(noise=0.002, latency=0.05))
+    assert MFIPolicy(arm, sensing=Sensing(noise=0.002))._filter is None             # off by default
+    noisy = MFIPolicy(arm, sensing=Sensing(noise=0.002, latency=0.05), params={"sense_filter": True})
     # margin: 3 sigma of the filtered noise + one latency at v_body_max
     expect = 3 * 0.002 * np.sqrt(ALPHA / (2 - ALPHA)) + 0.05 * MFIParams().v_body_max
     assert noisy._filter is not None and np.isclose(noisy._margin, expect)
@@ -26,7 +27,7 @@ def test_filter_cuts_the_noise_on_a_slowly_sliding_point_and_follows_it():
     raw_err, filt_err = [], []
     for k, x in enumerate(truth):
         z = x + rng.normal(0.0, 0.002, 3)
-        est, valid = f(z[None, :], np.array([True]))
+        est, valid = f(z[None, :], np.array([True]), np.zeros((1, 3)))
         assert valid[0]
         if k > 20:
             raw_err.append(np.linalg.norm(z - x))
@@ -37,15 +38,30 @@ def test_filter_cuts_the_noise_on_a_slowly_sliding_point_and_follows_it():
 def test_dropped_points_are_held_a_few_steps_and_a_far_jump_restarts_the_estimate():
     f = SenseFilter(Sensing(noise=0.001, dropout=0.1), v_body_max=0.05)
     p = np.array([[0.0, 0.0, 0.1], [0.0, 0.0, 0.2]])
-    f(p, np.array([True, True]))
+    q = np.zeros((2, 3))
+    f(p, np.array([True, True]), q)
     gone = np.array([p[0], [np.nan] * 3])
     for _ in range(HOLD):
-        est, valid = f(gone, np.array([True, False]))
+        est, valid = f(gone, np.array([True, False]), q)
         assert valid.all()
         np.testing.assert_array_equal(est, p)                         # the missing one held at its estimate
-    _, valid = f(gone, np.array([True, False]))
+    _, valid = f(gone, np.array([True, False]), q)
     assert not valid[1]                                               # held too long: not sensed
     far = p + np.array([0.05, 0.0, 0.0])
-    est, valid = f(far, np.array([True, True]))
+    est, valid = f(far, np.array([True, True]), q)
     np.testing.assert_array_equal(est, far)                           # another obstacle: taken at once
     assert valid.all()
+
+
+def test_a_point_a_hair_from_its_query_keeps_the_last_trusted_direction():
+    """Inside an inflated obstacle the sensor reports a point 1 um from the query point: with 2 mm noise its
+    direction is noise. The filter reports it along the direction last seen beyond r_trust instead."""
+    rng = np.random.default_rng(1)
+    f = SenseFilter(Sensing(noise=0.002), v_body_max=0.05)
+    q = np.zeros((1, 3))
+    f(np.array([[0.0, 0.0, 0.02]]), np.array([True]), q)              # 20 mm above: trusted, normal +z
+    for _ in range(30):                                               # the query point goes inside
+        z = q + 1e-6 * np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.002, 3)
+        est, _ = f(z, np.array([True]), q)
+        d = est[0] - q[0]
+        assert np.allclose(d[:2], 0.0) and d[2] > 0.0                 # along +z, whatever the noise
