@@ -1,5 +1,7 @@
 """Sensing filter: off (not even built) for noise-free sensing, and what it does to noisy, late, missing points."""
 
+import tomllib
+
 import numpy as np
 
 from mjsoft import load_arm
@@ -65,3 +67,15 @@ def test_a_point_a_hair_from_its_query_keeps_the_last_trusted_direction():
         est, _ = f(z, np.array([True]), q)
         d = est[0] - q[0]
         assert np.allclose(d[:2], 0.0) and d[2] > 0.0                 # along +z, whatever the noise
+
+
+def test_the_task_passes_its_declared_noise_to_the_policy_and_clean_tasks_stay_default():
+    from mjsoft import scenes, tasks
+
+    noisy = tasks.task_from_dict(scenes.draw("noisy", 0))
+    assert (noisy.sensing.noise, noisy.sensing.latency, noisy.sensing.dropout) == (0.002, 0.05, 0.0)
+    assert noisy.sensing.imperfect
+    clean = tasks.task_from_dict(scenes.draw("clutter", 0))
+    assert clean.sensing == Sensing() and not clean.sensing.imperfect
+    again = tasks.task_from_dict(tomllib.loads(noisy.to_toml()), base_dir=None)       # written and read back
+    assert again.sensing == noisy.sensing and again.sensing_noise == noisy.sensing_noise
