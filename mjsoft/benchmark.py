@@ -49,7 +49,8 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     p, z2 = k / n, z * z
     centre = (p + z2 / (2 * n)) / (1 + z2 / n)
     half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # the bounds are 0 at k = 0 and 1 at k = n exactly (rounding would put them a hair inside)
+    return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))
 
 
 def success(ep: dict) -> bool:
@@ -198,8 +199,8 @@ def plot(rows: list[dict], stem) -> list[pathlib.Path]:
         sel = [(families.index(r["family"]), r) for r in rows if (r["controller"], r["plant"]) == (controller, plant)]
         x = np.array([i for i, _ in sel]) + (j - (len(series) - 1) / 2) * width
         y = np.array([r["success_rate"] for _, r in sel])
-        err = np.array([[r["success_rate"] - r["ci_low"] for _, r in sel],
-                        [r["ci_high"] - r["success_rate"] for _, r in sel]])
+        err = np.clip([[r["success_rate"] - r["ci_low"] for _, r in sel],
+                       [r["ci_high"] - r["success_rate"] for _, r in sel]], 0.0, None)
         ax.errorbar(x, 100 * y, yerr=100 * err, fmt="o", capsize=3, label=f"{controller.upper()} ({plant})")
     ax.set_xticks(range(len(families)), families)
     ax.set_ylim(-2, 102)

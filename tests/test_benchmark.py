@@ -110,6 +110,19 @@ def test_table_json_and_plot(tmp_path):
     assert text.lstrip().startswith("<?xml") and "clutter" in text and "trap" in text
 
 
+@pytest.mark.parametrize("n", [6, 38, 40, 200])
+def test_all_or_none_has_its_exact_bound_and_plots(tmp_path, n):
+    """k = n has upper bound 1 and k = 0 lower bound 0 exactly (rounding put 200/200 a hair under 1,
+    and the plot's error bar negative)."""
+    assert benchmark.wilson(n, n)[1] == 1.0 and benchmark.wilson(0, n)[0] == 0.0
+    lo, hi = benchmark.wilson(n, n)
+    row = {"family": "plate", "controller": "mfi", "plant": "kinematic", "success_rate": 1.0,
+           "ci_low": lo, "ci_high": hi}
+    png, _ = benchmark.plot([row, {**row, "controller": "apf", "success_rate": 0.0, "ci_low": 0.0,
+                                   "ci_high": benchmark.wilson(0, n)[1]}], tmp_path / "all")
+    assert png.stat().st_size > 0
+
+
 def test_wilson_rejects_impossible_counts():
     with pytest.raises(ValueError):
         benchmark.wilson(5, 3)
