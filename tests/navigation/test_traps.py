@@ -16,7 +16,7 @@ name = "cup"
 arm = "sim3"
 base = "fixed"
 plant = "kinematic"
-duration = 50.0
+duration = 80.0
 [goal]
 position = [0.24, 0.0, 0.40]
 [[obstacle]]
