@@ -166,3 +166,17 @@ def test_ray_executor_matches_the_process_pool(tmp_path):
     assert [r.parent for r in records] == [tmp_path] * 3
     assert all((r / "metrics.json").exists() for r in records), sorted(os.listdir(tmp_path))
     assert [r.name.startswith(f"plane-mfi-kinematic-s{j.seed:04d}-") for r, j in zip(records, jobs)] == [True] * 3
+
+
+def test_bench_sweep_times_real_episodes_and_prints_the_table():
+    import io
+
+    from mjsoft import sweep_bench
+    out = io.StringIO()
+    rows = sweep_bench.bench_sweep(1, plants=("kinematic",), episodes=2, duration=0.5, out=out)
+    (row,) = rows
+    assert row["workers"] == 1 and row["episodes"] == 2 and row["seconds"] > 0 and row["cpu_s_per_episode"] > 0
+    assert row["speedup"] == row["efficiency_eps"] == row["cpu_ratio"] == 1.0
+    assert row["eps_running"] >= row["eps"]            # the running span lies inside the whole sweep
+    text = out.getvalue()
+    assert "mjsoft bench sweep" in text and "kinematic" in text and "efficiency" in text

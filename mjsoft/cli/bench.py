@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 
 from mjsoft import kinematics as K
-from mjsoft import plants, suite, sweep, tasks, validate
+from mjsoft import plants, suite, sweep_bench, tasks, validate
 from mjsoft.arm import load_arm
 from mjsoft.cli import argtypes
 from mjsoft.episode import run_episode
@@ -221,7 +221,18 @@ def render_frames(args) -> int:
     return 0
 
 
-_TARGETS = {"kinematics": kinematics, "model": model, "episode": episode, "sweep": sweep.bench_cmd,
+def sweep(args) -> int:
+    """``mjsoft bench sweep`` (``--quick``: 2 three-second episodes per worker; ``--links``; ``--workers``: the
+    largest pool)."""
+    quick = getattr(args, "quick", False)
+    n = getattr(args, "workers", None)
+    sweep_bench.bench_sweep(None if n in (None, "auto") else n, links_per_segment=getattr(args, "links", None),
+                episodes=2 * sweep_bench.resolve_workers(n or "auto", 1 << 30) if quick else None,
+                duration=3.0 if quick else 10.0)
+    return 0
+
+
+_TARGETS = {"kinematics": kinematics, "model": model, "episode": episode, "sweep": sweep,
             "render": render_frames}
 
 
