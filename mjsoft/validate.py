@@ -173,6 +173,7 @@ def run_validation(arm, plant: str = "length", gravity: bool = False, samples: i
     seg_mm = np.array(seg_err) * 1e3
     out = {
         "arm": arm.name, "plant": plant, "gravity": bool(gravity), "samples": int(samples), "seed": int(seed),
+        "errors_include_gravity_sag": bool(gravity),   # the kinematics carries no load
         "links_per_segment": n_links, "timestep": float(physics.model.opt.timestep),
         "arm_length_m": total,
         "tip_error_mm": _stats(tip_mm),

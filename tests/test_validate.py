@@ -38,8 +38,13 @@ def test_cli_json_and_plot(tmp_path, capsys):
     data = json.loads(js.read_text())
     assert KEYS <= set(data)
     assert data["gravity"] is True and "sag" in data and data["plant"] == "length"
+    assert data["errors_include_gravity_sag"] is True
     assert png.stat().st_size > 10_000
-    assert "tip error" in capsys.readouterr().out
+    out = capsys.readouterr().out              # with gravity the offsets are called what they are
+    assert "tip offset" in out and "the sag included, not model error" in out and "tip error" not in out
+    assert main(["validate", "--arm", "proto2", "--plant", "length", "--samples", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "tip error" in out and "sag included" not in out
 
 
 def test_cli_bad_arm_is_one_line(tmp_path, capsys):

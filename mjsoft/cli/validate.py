@@ -17,7 +17,11 @@ def _print_summary(r: dict) -> None:
     extra = f" map={r['pressure_map']}" if "pressure_map" in r else ""
     print(f"{r['arm']} plant={r['plant']}{extra} gravity={'on' if r['gravity'] else 'off'} "
           f"samples={r['samples']} seed={r['seed']} links={r['links_per_segment']} dt={r['timestep'] * 1e3:g} ms")
-    print(f"  tip error   mean {t['mean']:.3f}  p95 {t['p95']:.3f}  max {t['max']:.3f} mm   "
+    if r["gravity"]:   # the kinematics carries no load: what follows is the sag plus the model's error
+        print("  gravity on: offsets from the gravity-free kinematics, the sag included, not model error; the "
+              "model's error under gravity: mjsoft validate --reference cosserat")
+    word = "tip offset" if r["gravity"] else "tip error "
+    print(f"  {word}  mean {t['mean']:.3f}  p95 {t['p95']:.3f}  max {t['max']:.3f} mm   "
           f"({tp['mean']:.3f} / {tp['p95']:.3f} / {tp['max']:.3f} % of {r['arm_length_m'] * 1e3:.0f} mm)")
     print(f"  body points mean {b['mean']:.3f}  p95 {b['p95']:.3f}  max {b['max']:.3f} mm")
     for s in r["segment_end_error_mm"]:
@@ -36,7 +40,7 @@ def _print_summary(r: dict) -> None:
     if "sag" in r:
         s = r["sag"]
         print(f"  gravity sag: straight {s['straight_mm']:.3f} mm, half bend {s['bent_mm']:.3f} mm "
-              f"(tip error {s['bent_error_mm']:.3f} mm)")
+              f"(tip offset {s['bent_error_mm']:.3f} mm)")
     print(f"  wall time {r['wall_time_s']:.1f} s")
 
 
