@@ -133,7 +133,7 @@ def aggregate(results: list[dict]) -> list[dict]:
     ``tip``/``goal`` for the path ratio and ``tip``/``time``/``goal`` for the failure classes.
 
     Row keys: family, controller, plant, n, seeds, success, success_rate, ci_low, ci_high (Wilson 95 %),
-    failures {class: count}, median_time_to_goal_s (successes), median_path_ratio (path length over the
+    failures {class: count}, failed [[seed, class], ...] (to re-run one), median_time_to_goal_s (successes), median_path_ratio (path length over the
     straight-line distance, successes), min_clearance_m (smallest over all episodes; None without obstacles).
     """
     groups: dict[tuple, list[dict]] = {}
@@ -150,6 +150,7 @@ def aggregate(results: list[dict]) -> list[dict]:
             "family": family, "controller": controller, "plant": plant, "n": len(eps),
             "seeds": sorted(int(e["seed"]) for e in eps), "success": len(won), "success_rate": len(won) / len(eps),
             "ci_low": lo, "ci_high": hi, "failures": {f: classes.count(f) for f in FAILURES},
+            "failed": [[int(e["seed"]), c] for e, c in zip(eps, classes) if c is not None],
             "median_time_to_goal_s": _median([e["time_to_goal_s"] for e in won]),
             "median_path_ratio": _median(ratios),
             "min_clearance_m": float(min(clear)) if clear else None,

@@ -90,7 +90,9 @@ def test_aggregate_per_family_and_controller():
     assert mfi["median_path_ratio"] == pytest.approx(0.23 / 0.2)      # successes' paths 0.20..0.26
     assert mfi["min_clearance_m"] == pytest.approx(0.004)
     assert mfi["seeds"] == list(range(10))
+    assert mfi["failed"] == [[7, "timeout"], [8, "timeout"], [9, "timeout"]]     # which seeds to re-run
     assert apf["success"] == 9 and apf["failures"]["contact"] == 1 and apf["median_path_ratio"] == 2.0
+    assert apf["failed"] == [[0, "contact"]]
     assert trap["n"] == 1 and trap["min_clearance_m"] is None and trap["ci_low"] == benchmark.wilson(1, 1)[0]
 
 
