@@ -133,43 +133,65 @@ def aggregate(results: list[dict]) -> list[dict]:
     ``tip``/``goal`` for the path ratio and ``tip``/``time``/``goal`` for the failure classes.
 
     Row keys: family, controller, plant, n, seeds, success, success_rate, ci_low, ci_high (Wilson 95 %),
-    failures {class: count}, failed [[seed, class], ...] (to re-run one), median_time_to_goal_s (successes), median_path_ratio (path length over the
+    failures {class: count}, failed [[seed, class], ...] (to re-run one), median_time_to_goal_s (successes),
+    median_path_ratio (path length over the
     straight-line distance, successes), min_clearance_m (smallest over all episodes; None without obstacles).
+    Where every episode of a group carries ``speed_ratio`` and ``head_on`` (moving draws), rows for the
+    :data:`MOTION_SUBSETS` follow it, their family "<family> <subset>" and ``subset_of`` the family.
     """
     groups: dict[tuple, list[dict]] = {}
     for ep in results:
         groups.setdefault((str(ep["family"]), ep["controller"], ep["plant"]), []).append(ep)
     rows = []
     for (family, controller, plant), eps in groups.items():
-        won = [e for e in eps if success(e)]
-        classes = [classify(e) for e in eps]
-        lo, hi = wilson(len(won), len(eps))
-        ratios = [e["path_length_m"] / s for e in won if (s := _straight(e))]
-        clear = [e["min_clearance_m"] for e in eps if e.get("min_clearance_m") is not None]
-        rows.append({
-            "family": family, "controller": controller, "plant": plant, "n": len(eps),
-            "seeds": sorted(int(e["seed"]) for e in eps), "success": len(won), "success_rate": len(won) / len(eps),
-            "ci_low": lo, "ci_high": hi, "failures": {f: classes.count(f) for f in FAILURES},
-            "failed": [[int(e["seed"]), c] for e, c in zip(eps, classes) if c is not None],
-            "median_time_to_goal_s": _median([e["time_to_goal_s"] for e in won]),
-            "median_path_ratio": _median(ratios),
-            "min_clearance_m": float(min(clear)) if clear else None,
-        })
+        rows.append(_row(family, controller, plant, eps))
+        if all("speed_ratio" in e for e in eps):
+            for label, keep in MOTION_SUBSETS:
+                sub = [e for e in eps if keep(e)]
+                if sub:
+                    rows.append({**_row(f"{family} {label}", controller, plant, sub), "subset_of": family})
     return rows
+
+
+# Moving draws reported by how their obstacles move (mjsoft.scenes.motion_summary): the issue's target is on
+# crossing obstacles at up to half the tip's speed; head-on and faster ones are reported beside it.
+MOTION_SUBSETS = (
+    ("crossing<=0.5x", lambda e: not e["head_on"] and e["speed_ratio"] <= 0.5),
+    ("crossing>0.5x", lambda e: not e["head_on"] and e["speed_ratio"] > 0.5),
+    ("head-on", lambda e: e["head_on"]),
+)
+
+
+def _row(family: str, controller: str, plant: str, eps: list[dict]) -> dict:
+    won = [e for e in eps if success(e)]
+    classes = [classify(e) for e in eps]
+    lo, hi = wilson(len(won), len(eps))
+    ratios = [e["path_length_m"] / s for e in won if (s := _straight(e))]
+    clear = [e["min_clearance_m"] for e in eps if e.get("min_clearance_m") is not None]
+    return {
+        "family": family, "controller": controller, "plant": plant, "n": len(eps),
+        "seeds": sorted(int(e["seed"]) for e in eps), "success": len(won), "success_rate": len(won) / len(eps),
+        "ci_low": lo, "ci_high": hi, "failures": {f: classes.count(f) for f in FAILURES},
+        "failed": [[int(e["seed"]), c] for e, c in zip(eps, classes) if c is not None],
+        "median_time_to_goal_s": _median([e["time_to_goal_s"] for e in won]),
+        "median_path_ratio": _median(ratios),
+        "min_clearance_m": float(min(clear)) if clear else None,
+    }
 
 
 def format_table(rows: list[dict]) -> str:
     """The rows of :func:`aggregate` as a text table."""
-    head = (f"{'family':14}{'ctrl':5}{'plant':10}{'n':>5}{'success':>9}{'95% CI':>13}  "
+    w = max([14] + [len(r["family"]) + 1 for r in rows])
+    head = (f"{'family':{w}}{'ctrl':5}{'plant':10}{'n':>5}{'success':>9}{'95% CI':>14}  "
             + "".join(f"{f:>9}" for f in FAILURES) + f"{'t goal':>8}{'path/L':>8}{'min clr':>9}")
     lines = [head]
     for r in rows:
         t = "-" if r["median_time_to_goal_s"] is None else f"{r['median_time_to_goal_s']:.1f}s"
         pr = "-" if r["median_path_ratio"] is None else f"{r['median_path_ratio']:.2f}"
         mc = "-" if r["min_clearance_m"] is None else f"{1000 * r['min_clearance_m']:.1f}mm"
-        ci = f"{100 * r['ci_low']:.0f}-{100 * r['ci_high']:.0f}%"
-        lines.append(f"{r['family']:14}{r['controller']:5}{r['plant']:10}{r['n']:>5}"
-                     f"{100 * r['success_rate']:>8.0f}%{ci:>13}  " + "".join(f"{r['failures'][f]:>9}" for f in FAILURES)
+        ci = f"{100 * r['ci_low']:.1f}-{100 * r['ci_high']:.1f}%"
+        lines.append(f"{r['family']:{w}}{r['controller']:5}{r['plant']:10}{r['n']:>5}"
+                     f"{100 * r['success_rate']:>8.1f}%{ci:>14}  " + "".join(f"{r['failures'][f]:>9}" for f in FAILURES)
                      + f"{t:>8}{pr:>8}{mc:>9}")
     return "\n".join(lines)
 
@@ -190,6 +212,7 @@ def plot(rows: list[dict], stem) -> list[pathlib.Path]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    rows = [r for r in rows if "subset_of" not in r]
     families = list(dict.fromkeys(r["family"] for r in rows))
     series = list(dict.fromkeys((r["controller"], r["plant"]) for r in rows))
     fig = Figure(figsize=(max(4.0, 1.2 * len(families) + 2), 3.2))
@@ -260,11 +283,12 @@ def run_scene(job: SceneJob) -> list[dict]:
     except MjsoftError as err:
         return [{"family": job.label, "seed": job.seed, "error": str(err)}]
     out = []
+    moving = scenes.motion_summary(data) if any("motion" in o for o in data.get("obstacle", [])) else {}
     for c in job.controllers:
         trail = TipTrail(task.control_dt)
         m, path = episode.run_episode(task, c, seed=job.seed, env=env, out_dir=job.out,
                                       log=job.log if job.out else "none", observers=(trail,),
                                       name=episode.record_name(task.name, c, task.plant, job.seed))
-        out.append({**m, "family": job.label, **trail.fields(env.task.sampled.goal),
+        out.append({**m, "family": job.label, **trail.fields(env.task.sampled.goal), **moving,
                     "record": None if path is None else str(path)})
     return out

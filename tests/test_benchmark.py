@@ -96,12 +96,27 @@ def test_aggregate_per_family_and_controller():
     assert trap["n"] == 1 and trap["min_clearance_m"] is None and trap["ci_low"] == benchmark.wilson(1, 1)[0]
 
 
+def test_moving_draws_get_rows_by_speed_and_head_on():
+    """The moving target is on crossing obstacles at <= 0.5x the tip's speed; faster and head-on get rows too."""
+    eps = [_episode("reached", family="moving", seed=0, speed_ratio=0.3, head_on=False, time_to_goal_s=20.0),
+           _episode("timeout", family="moving", seed=1, speed_ratio=0.5, head_on=False),
+           _episode("reached", family="moving", seed=2, speed_ratio=0.9, head_on=False, time_to_goal_s=21.0),
+           _episode("reached", family="moving", seed=3, speed_ratio=0.4, head_on=True, time_to_goal_s=22.0)]
+    rows = {r["family"]: r for r in benchmark.aggregate(eps)}
+    assert list(rows) == ["moving", "moving crossing<=0.5x", "moving crossing>0.5x", "moving head-on"]
+    assert (rows["moving"]["n"], rows["moving"]["success"]) == (4, 3) and "subset_of" not in rows["moving"]
+    slow = rows["moving crossing<=0.5x"]
+    assert (slow["seeds"], slow["success"], slow["failed"], slow["subset_of"]) == ([0, 1], 1, [[1, "timeout"]], "moving")
+    assert rows["moving crossing>0.5x"]["seeds"] == [2] and rows["moving head-on"]["seeds"] == [3]
+    assert "moving head-on" in benchmark.format_table(list(rows.values()))
+
+
 def test_table_json_and_plot(tmp_path):
     rows = benchmark.aggregate(_results())
     table = benchmark.format_table(rows)
     lines = table.splitlines()
     assert len(lines) == 4 and all(f in lines[0] for f in benchmark.FAILURES)
-    assert "70%" in lines[1] and "40-89%" in lines[1] and "13.0s" in lines[1] and "4.0mm" in lines[1]
+    assert "70.0%" in lines[1] and "39.7-89.2%" in lines[1] and "13.0s" in lines[1] and "4.0mm" in lines[1]
     back = json.loads(benchmark.write_json(rows, tmp_path / "b.json").read_text())
     assert back["rows"] == json.loads(json.dumps(rows))
     backend = matplotlib.get_backend()

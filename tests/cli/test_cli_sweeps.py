@@ -71,9 +71,12 @@ def test_benchmark_prints_and_writes_the_table_plot_and_stills(tmp_path, capsys)
             assert set(r) >= {"success", "success_rate", "ci_low", "ci_high", "failures", "median_time_to_goal_s",
                               "median_path_ratio", "min_clearance_m"}
             assert sum(r["failures"].values()) + r["success"] == 1
-            assert any(line.startswith(f"{fam:14}{c:5}kinematic") for line in out.splitlines())
+            assert any(line.split()[:3] == [fam, c, "kinematic"] for line in out.splitlines())
     # moving: runs once the motion tables load, else one line and the others go on
     assert ("moving", "mfi") in rows or "moving: 1 of 1 draws skipped: " in out
+    if ("moving", "mfi") in rows:                  # and its rows by speed and head-on, one of which holds the draw
+        assert sum(rows.get((f"moving {s}", "mfi"), {}).get("n", 0)
+                   for s in ("crossing<=0.5x", "crossing>0.5x", "head-on")) == 1
     assert stem.with_suffix(".png").stat().st_size > 0 and stem.with_suffix(".svg").stat().st_size > 0
     stills = [line for line in out.splitlines() if line.startswith("still")]
     assert len(stills) == 1, out
