@@ -200,6 +200,9 @@ class SensingDelay:
 
     Call once per control step with the true sensed points; returns the ones ``steps`` steps old
     (at the first steps, the oldest available: the first reading). ``reset()`` at each episode.
+    The two halves are :meth:`measure` (noise and dropouts on what the sensor measures) and
+    :meth:`deliver` (the latency), for a sensor that processes its measurement in between
+    (:meth:`mjsoft.sensing.ClosestPointSensor.sense` inflates the noisy surface points).
 
     Args:
         noise: the settings. control_dt: the control period, s (latency rounds to whole steps).
@@ -213,13 +216,20 @@ class SensingDelay:
     def reset(self) -> None:
         self._queue.clear()
 
+    def measure(self, points: np.ndarray, valid: np.ndarray, rng: np.random.Generator):
+        """This step's noise and dropouts (:func:`corrupt`): (points, valid), new arrays."""
+        return corrupt(points, valid, rng, self.settings.noise, self.settings.dropout)
+
+    def deliver(self, points: np.ndarray, valid: np.ndarray):
+        """This step's (points, valid) in; the ones ``steps`` steps old out."""
+        self._queue.append((points, valid))
+        return self._queue[0]
+
     def __call__(self, points: np.ndarray, valid: np.ndarray, rng: np.random.Generator):
         """(K, 3) points and (K,) valid flags now -> the (points, valid) the policy sees this step."""
-        s = self.settings
-        if not s.active:
+        if not self.settings.active:
             return points, valid
-        self._queue.append(corrupt(points, valid, rng, s.noise, s.dropout))
-        return self._queue[0]
+        return self.deliver(*self.measure(points, valid, rng))
 
 
 # --- moving obstacles in a compiled model ----------------------------------------------------------

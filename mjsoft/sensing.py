@@ -86,11 +86,14 @@ class ClosestPointSensor:
         self._fromto = np.zeros(6)
         self._bounds = BoxBounds(model, self.obstacles)
 
-    def sense(self, data: mujoco.MjData, points: np.ndarray):
+    def sense(self, data: mujoco.MjData, points: np.ndarray, measure=None):
         """Closest points for query points (K, 3) -> (closest (K, 3), valid (K,), distance (K,)).
 
         ``distance`` is the distance to the inflated surface (negative inside), ``inf`` where no
         obstacle lies within the cutoff; rows of ``closest`` that are not valid are zero.
+        ``measure``: what the sensor gets wrong, ``(true points (K, 3), found (K,) bool) -> (points,
+        found)`` (:meth:`mjsoft.motion.SensingDelay.measure`), applied to the true surface points before
+        the inflation: a noisy sensor measures the surface, the margin is added to what it measured.
         """
         points = np.asarray(points, dtype=float)
         K = len(points)
@@ -117,6 +120,8 @@ class ClosestPointSensor:
             if r < reach and (k not in found or r < found[k][0]):
                 found[k] = (r, fromto[3:].tolist())
         xpos[:] = saved
+        if measure is not None:
+            found = self._measured(found, points, measure)
         closest, valid, dist = [0.0] * (3 * K), [0.0] * K, [math.inf] * K     # filled as lists, one array each
         margin, cutoff, offset = self.margin, self.cutoff, probe_radius - self.margin
         pl = points.tolist()
@@ -140,6 +145,27 @@ class ClosestPointSensor:
                     point = [px + gap * ox, py + gap * oy, pz + gap * oz]
             closest[3 * k:3 * k + 3] = point
         return np.array(closest).reshape(K, 3), np.array(valid), np.array(dist)
+
+
+    def _measured(self, found: dict, points: np.ndarray, measure) -> dict:
+        """``found`` {point: (distance, surface point)} as ``measure`` reports it: the distance from the
+        measured surface point, with the true side (inside a true obstacle it stays negative)."""
+        K = len(points)
+        true, seen = np.zeros((K, 3)), np.zeros(K, dtype=bool)
+        for k, (_, point) in found.items():
+            true[k], seen[k] = point, True
+        true, seen = measure(true, seen)
+        out = {}
+        for k, (best, point) in found.items():
+            if not seen[k]:
+                continue
+            got = true[k].tolist()
+            if got == point:                     # measured exactly (dropouts only): the exact distance
+                out[k] = (best, point)
+                continue
+            sign = 1.0 if best + self.probe_radius >= 0.0 else -1.0
+            out[k] = (sign * math.dist(got, points[k]) - self.probe_radius, got)
+        return out
 
 
 class ArmObstacles:

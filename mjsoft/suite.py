@@ -109,19 +109,26 @@ class Navigate(control.Task):
         return specs.BoundedArray(shape=lo.shape, dtype=np.float64, minimum=lo, maximum=hi, name="chamber_lengths")
 
     # --- observation, reward, termination --------------------------------------------------------
-    def sense(self, physics: SoftArmPhysics):
-        """(query points (1+M, 3), closest obstacle points (1+M, 3), valid (1+M,), distances (1+M,))."""
+    def sense(self, physics: SoftArmPhysics, measure=None):
+        """(query points (1+M, 3), closest obstacle points (1+M, 3), valid (1+M,), distances (1+M,));
+        ``measure``: the sensor's noise and dropouts on the surface points (ClosestPointSensor.sense)."""
         if self._sensor is None:
             self._sensor = ClosestPointSensor(physics.model.ptr, physics.obstacle_geom_ids(), self.cutoff,
                                               self.margin)
         query = np.concatenate((physics.tip_position()[None], physics.body_points(self.points)))
-        closest, valid, dist = self._sensor.sense(physics.data.ptr, query)
+        closest, valid, dist = self._sensor.sense(physics.data.ptr, query, measure)
         return query, closest, valid, dist
 
     def get_observation(self, physics: SoftArmPhysics):
-        query, closest, valid, _ = self.sense(physics)
-        if self._delay.settings.active:
-            closest, seen = self._delay(closest, valid > 0.5, self._noise_rng)
+        delay = self._delay
+        if not delay.settings.active:
+            query, closest, valid, _ = self.sense(physics)
+        else:
+            # noise and dropouts on the measured surface points, then the margin, then the latency
+            rng, s = self._noise_rng, delay.settings
+            measure = (lambda pts, ok: delay.measure(pts, ok, rng)) if s.noise or s.dropout else None
+            query, closest, valid, _ = self.sense(physics, measure)
+            closest, seen = delay.deliver(closest, valid > 0.5)
             closest, valid = closest.copy(), seen.astype(float)     # the queue keeps its own
         obs = collections.OrderedDict()
         obs["tip_position"] = query[0]

@@ -106,7 +106,8 @@ def test_moving_draws_get_rows_by_speed_and_head_on():
     assert list(rows) == ["moving", "moving crossing<=0.5x", "moving crossing>0.5x", "moving head-on"]
     assert (rows["moving"]["n"], rows["moving"]["success"]) == (4, 3) and "subset_of" not in rows["moving"]
     slow = rows["moving crossing<=0.5x"]
-    assert (slow["seeds"], slow["success"], slow["failed"], slow["subset_of"]) == ([0, 1], 1, [[1, "timeout"]], "moving")
+    assert (slow["seeds"], slow["success"], slow["failed"]) == ([0, 1], 1, [[1, "timeout"]])
+    assert slow["subset_of"] == "moving"
     assert rows["moving crossing>0.5x"]["seeds"] == [2] and rows["moving head-on"]["seeds"] == [3]
     assert "moving head-on" in benchmark.format_table(list(rows.values()))
 

@@ -136,7 +136,7 @@ WALL = [{"shape": "box", "position": [0.05, 0.0, 0.25], "size": [0.005, 0.1, 0.2
          "motion": {"kind": "sine", "amplitude": [0.01, 0.0, 0.0], "period": 0.5}}]   # within r_l2 of every point
 
 
-def sensed(sensing, seed=0, steps=40):
+def sensed(sensing, seed=0, steps=40, query=False):
     task = tasks.task_from_dict(task_dict(WALL, sensing=sensing))
     env = suite.make_environment(task, random=seed)
     ts = env.reset()
@@ -144,7 +144,10 @@ def sensed(sensing, seed=0, steps=40):
     out = [ts.observation]
     for _ in range(steps):
         out.append(env.step(hold).observation)
-    return (np.array([o["sensed_points"] for o in out]), np.array([o["sensed_valid"] for o in out]))
+    found = (np.array([o["sensed_points"] for o in out]), np.array([o["sensed_valid"] for o in out]))
+    if query:                                    # the points each closest point is measured from
+        return found + (np.array([np.vstack([o["tip_position"], o["body_points"]]) for o in out]),)
+    return found
 
 
 def test_sensing_off_is_the_true_sensor():
@@ -164,15 +167,26 @@ def test_latency_shows_the_points_that_old():
 
 
 def test_noise_is_gaussian_with_its_deviation_and_follows_the_episode_seed():
-    clean, _ = sensed({})
-    noisy, valid = sensed({"noise": 0.002})
+    """The noise is on the measured surface point, then the margin is added: along the line of sight the
+    reported point keeps the whole noise; across it the noise shrinks with the inflated over the true
+    distance (the same angular error)."""
+    margin = 0.02
+    clean, _, query = sensed({"margin": margin}, query=True)
+    noisy, valid = sensed({"noise": 0.002, "margin": margin})
     assert valid.all()
-    err = (noisy - clean).ravel()
-    assert abs(err.mean()) < 3 * 0.002 / np.sqrt(err.size)
-    assert np.std(err) == pytest.approx(0.002, rel=0.08)
-    assert np.mean(np.abs(err) < 0.002) == pytest.approx(0.683, abs=0.04)       # one sigma
-    np.testing.assert_array_equal(sensed({"noise": 0.002})[0], noisy)          # same seed, same noise
-    assert np.abs(sensed({"noise": 0.002}, seed=1)[0] - noisy).max() > 1e-4    # another seed, another
+    ray = clean - query
+    r_inf = np.linalg.norm(ray, axis=-1, keepdims=True)
+    u = ray / r_inf
+    err = noisy - clean
+    along = (err * u).sum(axis=-1).ravel()
+    assert abs(along.mean()) < 4 * 0.002 / np.sqrt(along.size)
+    assert np.std(along) == pytest.approx(0.002, rel=0.08)
+    assert np.mean(np.abs(along) < 0.002) == pytest.approx(0.683, abs=0.05)     # one sigma
+    across = err - (err * u).sum(axis=-1, keepdims=True) * u
+    scale = r_inf / (r_inf + margin)                                             # inflated / true distance
+    assert np.sqrt(np.mean((across / scale) ** 2) * 3 / 2) == pytest.approx(0.002, rel=0.1)   # 2 of 3 axes
+    np.testing.assert_array_equal(sensed({"noise": 0.002, "margin": margin})[0], noisy)   # same seed, same noise
+    assert np.abs(sensed({"noise": 0.002, "margin": margin}, seed=1)[0] - noisy).max() > 1e-4   # another seed
 
 
 def test_dropout_loses_points_with_its_probability():

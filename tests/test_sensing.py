@@ -161,3 +161,32 @@ def test_inside_the_margin_the_obstacle_direction_does_not_flip():
     assert r_o[1, 2] < 0 and np.linalg.norm(r_o[1]) <= 1e-5      # toward the plate, at ~0 distance
     assert r_o[2, 2] < 0 and np.linalg.norm(r_o[2]) <= 1e-5      # toward the interior (below the top face)
     np.testing.assert_allclose(dist[1:], [0.004 - 0.01, -0.0005 - 0.01], atol=1e-6)
+
+
+def test_noise_is_on_the_measured_surface_so_a_point_inside_the_margin_keeps_its_direction(bent_physics):
+    """A noisy sensor measures the surface and the margin is added to what it measured: a query point
+    inside the inflated sphere (the obstacle reported a hair away) keeps the true direction to within the
+    noise over its true distance, where noise added after the inflation would leave a random direction."""
+    from mjsoft.motion import SensingDelay, SensingNoise
+
+    ph = bent_physics
+    m, d = ph.model.ptr, ph.data.ptr
+    mujoco.mj_kinematics(m, d)
+    margin, noise = 0.0195, 0.002
+    sensor = ClosestPointSensor(m, ph.obstacle_geom_ids(), cutoff=0.06, margin=margin)
+    centre, radius = np.array(SHAPES[1].position), SHAPES[1].size[0]
+    out = np.array([0.6, 0.8, 0.0])                         # the sphere's outward normal at the query points
+    inside = centre + (radius + 0.01) * out                  # 10 mm from the surface, 9.5 mm inside the margin
+    outside = centre + (radius + margin + 0.03) * out        # 30 mm beyond the inflated surface
+    delay, rng = SensingDelay(SensingNoise(noise=noise), 0.01), np.random.default_rng(0)
+    clean, _, _ = sensor.sense(d, np.array([outside]))
+    dirs, errs = [], []
+    for _ in range(300):
+        pts, ok, dist = sensor.sense(d, np.array([inside, outside]), lambda p, v: delay.measure(p, v, rng))
+        assert ok.all() and dist[0] < 0.0 < dist[1]
+        dirs.append((pts[0] - inside) / np.linalg.norm(pts[0] - inside))
+        errs.append(pts[1] - clean[0])
+    cos = np.array(dirs) @ -out
+    assert cos.min() > np.cos(np.radians(45)) and np.median(cos) > np.cos(np.radians(15))
+    errs = np.array(errs)                                    # outside: the measured point's noise, as before
+    assert np.abs(errs.mean(axis=0)).max() < 3e-4 and 0.7 * noise < errs.std() < 1.3 * noise
