@@ -17,6 +17,8 @@ NaN onward.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from mjsoft import model as model_lib
@@ -24,11 +26,12 @@ from mjsoft import names, plants
 from mjsoft._mujoco import dm_mujoco, mujoco, wrapper
 from mjsoft.motion import ObstacleMotions
 from mjsoft.pressure_map import get_map
-from mjsoft.rod import hermite, hermite_plan, lengths_from_tendons
+from mjsoft.rod import HermiteSites, hermite_plan, lengths_from_tendons
 from mjsoft.sensing import ArmObstacles
 
 QVEL_MAX = 1.0e4     # |qvel| beyond this (m/s or rad/s) is a divergence even without a MuJoCo warning
-_sum, _max = np.add.reduce, np.maximum.reduce      # the health check's reductions, without the method wrappers
+_QVEL_MAX2 = QVEL_MAX * QVEL_MAX
+_sum, _max = np.add.reduce, np.maximum.reduce      # reductions without the method wrappers
 
 
 class SoftArmPhysics(dm_mujoco.Physics):
@@ -103,6 +106,8 @@ class SoftArmPhysics(dm_mujoco.Physics):
         # is the polyline length of those sites (what mj_tendon computes, without the Jacobian).
         self._ch_sites = np.array([[m.site(names.chamber_site(i, k, j)).id for k in range(n + 1)]
                                    for i in seg for j in names.CHAMBERS])
+        # The sites at either end of every tendon's pieces ((3N, N) flattened): one gather each.
+        self._ch_ends = self._ch_sites[:, 1:].ravel(), self._ch_sites[:, :-1].ravel()
         self._point_cache: dict = {}
         links = [m.geom(names.link(i, k)).id for i in seg for k in range(1, n + 1)]
         obstacles = [m.geom(names.obstacle(k)).id for k in range(len(self._obstacles))]
@@ -193,7 +198,7 @@ class SoftArmPhysics(dm_mujoco.Physics):
         a = np.asarray(action, dtype=float)
         if a.shape != self._low.shape:
             raise ValueError(f"action must have shape ({self.arm.n_action},), got {a.shape}")
-        if not np.isfinite(a).all():
+        if not all(map(math.isfinite, a.tolist())):      # (plain floats: cheaper than numpy on (n_action,))
             raise ValueError("action contains NaN or inf")
         if self._status != "ok":
             return
@@ -244,8 +249,11 @@ class SoftArmPhysics(dm_mujoco.Physics):
 
     def _healthy(self) -> bool:
         # A NaN anywhere in qvel makes the max NaN and the comparison False; a bad qpos makes MuJoCo warn.
-        return _sum(self._warn) == self._n_warn and \
-            _max(np.abs(self._qvel, out=self._abs_qvel), initial=0.0) <= QVEL_MAX
+        # qvel·qvel < QVEL_MAX² implies max |qvel| < QVEL_MAX (rounding is monotonic, the terms are >= 0) and
+        # costs one call: the max is needed only above it (or on a NaN, an inf, an overflow), same verdict.
+        qvel = self._qvel
+        return sum(self._warn.tolist()) == self._n_warn and \
+            (qvel.dot(qvel) < _QVEL_MAX2 or _max(np.abs(qvel, out=self._abs_qvel), initial=0.0) <= QVEL_MAX)
 
     def _save_good(self) -> None:
         np.copyto(self._good_qpos, self._qpos)
@@ -300,9 +308,12 @@ class SoftArmPhysics(dm_mujoco.Physics):
     def chamber_tendon_lengths(self) -> np.ndarray:
         """Lengths of the chamber tendons (polylines through their disc sites), m, (3N,)."""
         self._sync()
-        p = self._site_xpos[self._ch_sites]             # (3N, N+1, 3)
-        seg = p[:, 1:] - p[:, :-1]
-        return np.sqrt(np.einsum("ijk,ijk->ij", seg, seg)).sum(axis=1)
+        xpos = self._site_xpos
+        d = xpos.take(self._ch_ends[0], 0) - xpos.take(self._ch_ends[1], 0)     # (3N·N, 3)
+        d *= d
+        piece = d[:, 0] + d[:, 2]      # in the order of the einsum this replaced (the suite's results depend on it)
+        piece += d[:, 1]
+        return _sum(np.sqrt(piece).reshape(-1, self.links_per_segment), 1)
 
     def base_position(self) -> np.ndarray:
         """Planar-base position (x0, y0), m, (2,); zeros for a fixed base."""
@@ -314,15 +325,24 @@ class SoftArmPhysics(dm_mujoco.Physics):
         """World positions of backbone points [(section, xi), ...] (1-based sections), m, (K, 3):
         the cubic Hermite curve of the disc centres and tangents (:func:`mjsoft.rod.hermite`)."""
         self._sync()
+        return self._hermite(points)(self._site_xpos, self._site_xmat)
+
+    def tip_and_body_points(self, points) -> np.ndarray:
+        """:meth:`tip_position` then :meth:`body_points` of ``points``, one array (1 + K, 3), m."""
+        self._sync()
+        curve = self._hermite(points)
+        out = np.empty((1 + len(curve), 3))
+        out[0] = self._site_xpos[self._tip]
+        out[1:] = curve(self._site_xpos, self._site_xmat)
+        return out
+
+    def _hermite(self, points) -> HermiteSites:
         key = tuple((int(a), float(b)) for a, b in points) if not isinstance(points, tuple) else points
-        plan = self._point_cache.get(key)
-        if plan is None:
+        curve = self._point_cache.get(key)
+        if curve is None:
             seg, k, h = hermite_plan(key, self.arm.n_segments, self.links_per_segment)
-            plan = self._point_cache[key] = (np.concatenate([self._disc[seg, k], self._disc[seg, k + 1]]), h)
-        sites, h = plan
-        n = len(h)
-        p, z = self._site_xpos[sites], self._site_xmat[sites][:, 2::3]      # disc z axes: xmat's third column
-        return hermite(p[:n], z[:n], p[n:], z[n:], h)
+            curve = self._point_cache[key] = HermiteSites(self._disc[seg, k], self._disc[seg, k + 1], h)
+        return curve
 
     def backbone_point(self, section: int, xi: float) -> np.ndarray:
         """World position of the backbone point (section, xi), m, (3,)."""

@@ -155,7 +155,8 @@ class LengthPlant(Plant):
                 _chamber_lag(a)
 
     def _chambers(self, q) -> None:
-        self._ctrl[self._chamber_rows] = rod.tendon_targets(self.arm, q, self.joints.n_links)
+        self._ctrl[self._chamber_rows] = rod.tendon_target_list(self.arm, np.asarray(q, dtype=float).tolist(),
+                                                                  self.joints.n_links)
 
 
 class KinematicPlant(LengthPlant):

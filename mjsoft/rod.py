@@ -36,41 +36,45 @@ def _sinc(x):
     return np.sinc(np.asarray(x) / np.pi)
 
 
-def _sinc_f(x: float) -> float:
-    """sin(x)/x for a float, exact at 0."""
-    return math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
-
-
-def _per_segment(arm, values):
-    """(L0, r, (a, b, c)) of each segment: its constants and its three entries of ``values`` (3N,)."""
-    vl = np.asarray(values, dtype=float).tolist()
-    L0s, rs = arm.kinematic_constants
-    return [(L0s[i], rs[i], vl[3 * i:3 * i + 3]) for i in range(arm.n_segments)]
-
-
 def tendon_targets(arm, q, n_links: int) -> np.ndarray:
     """Polyline length of each chamber tendon when segment i is the modal arc of q, m, (3N,).
 
     A perfect arc of chamber length L0 + l measures (L0 + l)·sinc(φ/2N) through N + 1 discs (chords of
     the arc; φ the segment's bending angle).
     """
+    return np.array(tendon_target_list(arm, np.asarray(q, dtype=float).tolist(), n_links))
+
+
+def tendon_target_list(arm, ql: list, n_links: int) -> list:
+    """:func:`tendon_targets` of q given as a list of 3N floats, as a list (the length plant's every step:
+    plain floats, no numpy call on three-element arrays)."""
     out = []
-    for L0, r, (l1, l2, l3) in _per_segment(arm, q):
-        c = _sinc_f(math.hypot(*curvature(l1, l2, l3, r)) / (2 * n_links))
-        out += [(L0 + l1) * c, (L0 + l2) * c, (L0 + l3) * c]
-    return np.array(out)
+    two_n = 2 * n_links
+    for i, (L0, r) in enumerate(zip(*arm.kinematic_constants)):
+        l1, l2, l3 = ql[3 * i], ql[3 * i + 1], ql[3 * i + 2]
+        # Eq. (3) (as :func:`curvature`), then sinc(φ/2N) = sin(x)/x (its series near 0), written out.
+        x = math.hypot((l2 + l3 - 2.0 * l1) / (3.0 * r), (l3 - l2) / (_SQRT3 * r)) / two_n
+        c = math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
+        out += ((L0 + l1) * c, (L0 + l2) * c, (L0 + l3) * c)
+    return out
 
 
 def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
     """Inverse of :func:`tendon_targets`: chamber length changes (3N,) from measured tendon lengths."""
     out = []
-    for L0, r, (t1, t2, t3) in _per_segment(arm, lengths):
-        phi_p = math.hypot(*curvature(t1, t2, t3, r))   # = phi·sinc(phi/2N); a few fixed-point steps solve for phi
+    two_n = 2 * n_links
+    tl = np.asarray(lengths, dtype=float).tolist()
+    for i, (L0, r) in enumerate(zip(*arm.kinematic_constants)):
+        t1, t2, t3 = tl[3 * i], tl[3 * i + 1], tl[3 * i + 2]
+        # = phi·sinc(phi/2N) (Eq. (3) on the tendon lengths); a few fixed-point steps solve for phi
+        phi_p = math.hypot((t2 + t3 - 2.0 * t1) / (3.0 * r), (t3 - t2) / (_SQRT3 * r))
         phi = phi_p
         for _ in range(6):
-            phi = phi_p / _sinc_f(phi / (2 * n_links))
-        c = _sinc_f(phi / (2 * n_links))
-        out += [t1 / c - L0, t2 / c - L0, t3 / c - L0]
+            x = phi / two_n
+            phi = phi_p / (math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0)
+        x = phi / two_n
+        c = math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
+        out += (t1 / c - L0, t2 / c - L0, t3 / c - L0)
     return np.array(out)
 
 
@@ -184,3 +188,47 @@ def hermite(p0, t0, p1, t1, h) -> np.ndarray:
     chord; weights h from :func:`hermite_plan`. All (K, 3) but h (K, 4); m."""
     c = np.sqrt(((p1 - p0) ** 2).sum(axis=1))[:, None]
     return h[:, 0:1] * p0 + h[:, 1:2] * c * t0 + h[:, 2:3] * p1 + h[:, 3:4] * c * t1
+
+
+class HermiteSites:
+    """:func:`hermite` of backbone points straight from the disc sites' world poses, for the points of one
+    :func:`hermite_plan` (the read-out of every control step).
+
+    The same arithmetic as :func:`hermite` on the same values (bit for bit), laid out for few numpy calls:
+    rows gathered with ``take``, every product between arrays of one shape (no broadcasting).
+
+    Args:
+        first, second: site ids of the discs before and after each point (K,).  h: the weights (K, 4).
+    """
+
+    def __init__(self, first, second, h):
+        self.first, self.second = np.asarray(first, dtype=int), np.asarray(second, dtype=int)
+        k = len(self.first)
+        col = np.array([2, 5, 8])                      # a disc's z axis (tangent): xmat's third column
+        self._z0, self._z1 = 9 * self.first[:, None] + col, 9 * self.second[:, None] + col
+        self._rows = np.repeat(np.arange(k), 3).reshape(k, 3)
+        self._h = [np.repeat(np.asarray(h, dtype=float)[:, i:i + 1], 3, axis=1) for i in range(4)]
+
+    def __len__(self) -> int:
+        return len(self.first)
+
+    def __call__(self, site_xpos, site_xmat) -> np.ndarray:
+        """The points (K, 3), m, from ``site_xpos`` (nsite, 3) and ``site_xmat`` (nsite, 9)."""
+        p0, p1 = site_xpos.take(self.first, 0), site_xpos.take(self.second, 0)
+        xmat = site_xmat.reshape(-1)
+        t0, t1 = xmat.take(self._z0), xmat.take(self._z1)
+        h0, h1, h2, h3 = self._h
+        d = p1 - p0
+        d *= d
+        c = d[:, 0] + d[:, 1]                          # the order of numpy's sum over the last axis
+        c += d[:, 2]
+        c = np.sqrt(c).take(self._rows)                # the chord, (K, 3)
+        out = h0 * p0
+        b = h1 * c
+        b *= t0
+        out += b
+        out += h2 * p1
+        b = h3 * c
+        b *= t1
+        out += b
+        return out

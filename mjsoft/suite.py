@@ -114,7 +114,7 @@ class Navigate(control.Task):
         if self._sensor is None:
             self._sensor = ClosestPointSensor(physics.model.ptr, physics.obstacle_geom_ids(), self.cutoff,
                                               self.margin)
-        query = np.concatenate((physics.tip_position()[None], physics.body_points(self.points)))
+        query = physics.tip_and_body_points(self.points)
         closest, valid, dist = self._sensor.sense(physics.data.ptr, query)
         return query, closest, valid, dist
 
