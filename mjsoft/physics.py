@@ -256,10 +256,10 @@ class SoftArmPhysics(dm_mujoco.Physics):
             (qvel.dot(qvel) < _QVEL_MAX2 or _max(np.abs(qvel, out=self._abs_qvel), initial=0.0) <= QVEL_MAX)
 
     def _save_good(self) -> None:
-        np.copyto(self._good_qpos, self._qpos)
-        np.copyto(self._good_qvel, self._qvel)
+        self._good_qpos[:] = self._qpos
+        self._good_qvel[:] = self._qvel
         if self._m.na:
-            np.copyto(self._good_act, self._act)
+            self._good_act[:] = self._act
         self._good_time = self._d.time
 
     def _diverge(self) -> None:

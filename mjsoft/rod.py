@@ -71,7 +71,10 @@ def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
         phi = phi_p
         for _ in range(6):
             x = phi / two_n
-            phi = phi_p / (math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0)
+            nxt = phi_p / (math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0)
+            if nxt == phi:      # a fixed point: the remaining steps would return it unchanged
+                break
+            phi = nxt
         x = phi / two_n
         c = math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
         out += (t1 / c - L0, t2 / c - L0, t3 / c - L0)

@@ -270,7 +270,8 @@ def _main_left_out(hide: bool):
 def _run_pool(jobs, episode_fn, n: int, on_result) -> None:
     """n - 1 spawned workers and this process, which runs jobs too: no start-up of its own, and it works
     while the others start (their imports and first model builds). Each worker has up to two jobs queued,
-    so it never waits for this process to finish an episode before it gets its next one."""
+    so it never waits for this process to finish an episode before it gets its next one; the last job is
+    always this process's, so that it does not sit idle at the end while a worker has one queued."""
     ctx = multiprocessing.get_context("spawn")
     pool = cf.ProcessPoolExecutor(max_workers=n - 1, mp_context=ctx, initializer=_worker_init)
     hide = _main_unneeded([episode_fn, *jobs])
@@ -291,7 +292,9 @@ def _run_pool(jobs, episode_fn, n: int, on_result) -> None:
         while waiting or pending:
             collect(0.0 if waiting or not pending else 0.5)
             with _main_left_out(hide):        # the workers start at the first submits
-                while waiting and len(pending) < 2 * (n - 1):
+                # The next job is this process's own: at the end of the list a job queued behind a
+                # running one would leave this process idle while a worker still had two to run.
+                while len(waiting) > 1 and len(pending) < 2 * (n - 1):
                     i, job = waiting.popleft()
                     try:
                         pending[pool.submit(_call, episode_fn, i, job)] = i
