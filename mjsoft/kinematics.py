@@ -160,22 +160,24 @@ def _point(n_sections: int, section, xi) -> tuple[int, float]:
     return i, xi
 
 
-def _section_chain(arm, ql: list, base_xy, n: int, derivs: bool):
+def _section_chain(arm, ql: list, base_xy, n: int, derivs: bool, last_rates: bool = True):
     """Eq. (21) over the first n whole sections, in plain floats: (frames, sections).
 
     frames[i] = (R 9-tuple, ox, oy, oz), the world frame at the base of section i+1 (frames[n]: the
     tip of section n); with ``derivs``, sections[i] = (A, W): world ∂p_i/∂l_i and angular rates of
-    section i+1 (row-major 9-tuples), else an empty list.
+    section i+1 (row-major 9-tuples), else an empty list. ``last_rates`` False: W of section n is None
+    (a position Jacobian takes the rates of the sections before a point's own only).
     """
     L0, r = arm.kinematic_constants
     frame = (_IDENTITY, *((float(base_xy[0]), float(base_xy[1]), 0.0) if base_xy is not None else (0.0, 0.0, 0.0)))
     frames = [frame]
     sections = []
     for i in range(n):
-        t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], 1.0, L0[i], r[i], derivs)
+        rates = derivs and (last_rates or i < n - 1)
+        t = _local_terms(ql[3 * i], ql[3 * i + 1], ql[3 * i + 2], 1.0, L0[i], r[i], derivs, rates)
         R = frame[0]
         if derivs:
-            sections.append((_mat3(R, t[12:21]), _mat3(R, t[21:30])))
+            sections.append((_mat3(R, t[12:21]), _mat3(R, t[21:30]) if rates else None))
         _, ox, oy, oz = frame
         p0, p1, p2 = t[9], t[10], t[11]   # o + (R p): keep the grouping, the suite's results depend on it
         frame = (_mat3(R, t[0:9]), ox + (R[0] * p0 + R[1] * p1 + R[2] * p2),
@@ -265,7 +267,7 @@ def points_and_jacobians(arm, q, points, base_xy=None, *, angular: bool = False)
     ql = _lengths(arm, q)
     L0, r = arm.kinematic_constants
     N = len(L0)
-    frames, sections = _section_chain(arm, ql, base_xy, N, True)
+    frames, sections = _section_chain(arm, ql, base_xy, N, True, angular)
     planar = base_xy is not None
     pos, jac, jang, rot = [], [], [], []
     for section, xi in points:
