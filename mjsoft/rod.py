@@ -198,40 +198,39 @@ class HermiteSites:
     :func:`hermite_plan` (the read-out of every control step).
 
     The same arithmetic as :func:`hermite` on the same values (bit for bit), laid out for few numpy calls:
-    rows gathered with ``take``, every product between arrays of one shape (no broadcasting).
+    the two discs of every point gathered as one (2, K, 3) block each for the centres and the tangents,
+    every product between arrays of one shape (no broadcasting).
 
     Args:
         first, second: site ids of the discs before and after each point (K,).  h: the weights (K, 4).
     """
 
     def __init__(self, first, second, h):
-        self.first, self.second = np.asarray(first, dtype=int), np.asarray(second, dtype=int)
-        k = len(self.first)
-        col = np.array([2, 5, 8])                      # a disc's z axis (tangent): xmat's third column
-        self._z0, self._z1 = 9 * self.first[:, None] + col, 9 * self.second[:, None] + col
-        self._rows = np.repeat(np.arange(k), 3).reshape(k, 3)
-        self._h = [np.repeat(np.asarray(h, dtype=float)[:, i:i + 1], 3, axis=1) for i in range(4)]
+        first, second = np.asarray(first, dtype=int), np.asarray(second, dtype=int)
+        self._n = k = len(first)
+        self._sites = np.stack([first, second])                         # (2, K): p0 | p1
+        col = np.array([2, 5, 8])                                         # a disc's z axis: xmat's third column
+        self._z = 9 * self._sites[:, :, None] + col                       # (2, K, 3): t0 | t1 in the flat xmat
+        self._rows = np.broadcast_to(np.repeat(np.arange(k), 3).reshape(k, 3), (2, k, 3)).copy()
+        h = np.asarray(h, dtype=float)
+        wide = [np.repeat(h[:, i:i + 1], 3, axis=1) for i in range(4)]
+        self._hp, self._ht = np.stack([wide[0], wide[2]]), np.stack([wide[1], wide[3]])   # (h00 | h01), (h10 | h11)
 
     def __len__(self) -> int:
-        return len(self.first)
+        return self._n
 
     def __call__(self, site_xpos, site_xmat) -> np.ndarray:
         """The points (K, 3), m, from ``site_xpos`` (nsite, 3) and ``site_xmat`` (nsite, 9)."""
-        p0, p1 = site_xpos.take(self.first, 0), site_xpos.take(self.second, 0)
-        xmat = site_xmat.reshape(-1)
-        t0, t1 = xmat.take(self._z0), xmat.take(self._z1)
-        h0, h1, h2, h3 = self._h
-        d = p1 - p0
+        p = site_xpos.take(self._sites, 0)                  # (2, K, 3)
+        t = site_xmat.reshape(-1).take(self._z)             # (2, K, 3)
+        d = p[1] - p[0]
         d *= d
-        c = d[:, 0] + d[:, 1]                          # the order of numpy's sum over the last axis
+        c = d[:, 0] + d[:, 1]                               # the order of numpy's sum over the last axis
         c += d[:, 2]
-        c = np.sqrt(c).take(self._rows)                # the chord, (K, 3)
-        out = h0 * p0
-        b = h1 * c
-        b *= t0
-        out += b
-        out += h2 * p1
-        b = h3 * c
-        b *= t1
-        out += b
+        w = self._ht * np.sqrt(c).take(self._rows)          # h10·c | h11·c, the chord c
+        w *= t
+        p *= self._hp                                       # h00·p0 | h01·p1
+        out = p[0] + w[0]
+        out += p[1]
+        out += w[1]
         return out
