@@ -99,6 +99,37 @@ def test_divergence_freezes_with_a_status():
     assert ph.status == "ok"
 
 
+def test_health_verdict_is_the_largest_velocity_not_the_norm():
+    """qvel all at 0.9 QVEL_MAX: healthy (its norm is far above QVEL_MAX, the one-call test falls back to the max);
+    one entry above QVEL_MAX, an inf or a NaN: not."""
+    from mjsoft.physics import QVEL_MAX
+
+    ph = SoftArmPhysics.build(load_arm("sim3"), plant="length")
+    qvel = ph.data.qvel
+    qvel[:] = 0.9 * QVEL_MAX
+    assert np.linalg.norm(qvel) > QVEL_MAX and ph._healthy()
+    for bad in (1.01 * QVEL_MAX, -1.01 * QVEL_MAX, np.inf, np.nan):
+        qvel[:] = 0.0
+        qvel[7] = bad
+        assert not ph._healthy(), bad
+    qvel[:] = 0.0
+    qvel[7] = -QVEL_MAX
+    assert ph._healthy()
+
+
+def test_tip_and_body_points_are_the_two_read_outs_bit_for_bit():
+    arm = load_arm("sim3")
+    ph = SoftArmPhysics.build(arm, plant="length")
+    ph.set_command(np.random.default_rng(4).uniform(arm.q_min, arm.q_max))
+    ph.step(20)
+    pts = tuple(kinematics.active_points(arm, 5))
+    both = ph.tip_and_body_points(pts)
+    assert both.shape == (1 + len(pts), 3)
+    assert both[0].tobytes() == ph.tip_position().tobytes()
+    assert both[1:].tobytes() == ph.body_points(pts).tobytes()
+    assert np.abs(both[1:] - ph.body_points(list(pts)[::-1])[::-1]).max() == 0.0   # a list works, any order
+
+
 def test_contacts_and_clearance_in_kinematic_mode():
     arm = load_arm("sim3")
     scene = Scene(obstacles=(Obstacle("sphere", (0.0, 0.0, 0.3), (0.02,)),
