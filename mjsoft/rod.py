@@ -36,41 +36,48 @@ def _sinc(x):
     return np.sinc(np.asarray(x) / np.pi)
 
 
-def _sinc_f(x: float) -> float:
-    """sin(x)/x for a float, exact at 0."""
-    return math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
-
-
-def _per_segment(arm, values):
-    """(L0, r, (a, b, c)) of each segment: its constants and its three entries of ``values`` (3N,)."""
-    vl = np.asarray(values, dtype=float).tolist()
-    L0s, rs = arm.kinematic_constants
-    return [(L0s[i], rs[i], vl[3 * i:3 * i + 3]) for i in range(arm.n_segments)]
-
-
 def tendon_targets(arm, q, n_links: int) -> np.ndarray:
     """Polyline length of each chamber tendon when segment i is the modal arc of q, m, (3N,).
 
     A perfect arc of chamber length L0 + l measures (L0 + l)·sinc(φ/2N) through N + 1 discs (chords of
     the arc; φ the segment's bending angle).
     """
+    return np.array(tendon_target_list(arm, np.asarray(q, dtype=float).tolist(), n_links))
+
+
+def tendon_target_list(arm, ql: list, n_links: int) -> list:
+    """:func:`tendon_targets` of q given as a list of 3N floats, as a list (the length plant's every step:
+    plain floats, no numpy call on three-element arrays)."""
     out = []
-    for L0, r, (l1, l2, l3) in _per_segment(arm, q):
-        c = _sinc_f(math.hypot(*curvature(l1, l2, l3, r)) / (2 * n_links))
-        out += [(L0 + l1) * c, (L0 + l2) * c, (L0 + l3) * c]
-    return np.array(out)
+    two_n = 2 * n_links
+    for i, (L0, r) in enumerate(zip(*arm.kinematic_constants)):
+        l1, l2, l3 = ql[3 * i], ql[3 * i + 1], ql[3 * i + 2]
+        # Eq. (3) (as :func:`curvature`), then sinc(φ/2N) = sin(x)/x (its series near 0), written out.
+        x = math.hypot((l2 + l3 - 2.0 * l1) / (3.0 * r), (l3 - l2) / (_SQRT3 * r)) / two_n
+        c = math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
+        out += ((L0 + l1) * c, (L0 + l2) * c, (L0 + l3) * c)
+    return out
 
 
 def lengths_from_tendons(arm, lengths, n_links: int) -> np.ndarray:
     """Inverse of :func:`tendon_targets`: chamber length changes (3N,) from measured tendon lengths."""
     out = []
-    for L0, r, (t1, t2, t3) in _per_segment(arm, lengths):
-        phi_p = math.hypot(*curvature(t1, t2, t3, r))   # = phi·sinc(phi/2N); a few fixed-point steps solve for phi
+    two_n = 2 * n_links
+    tl = np.asarray(lengths, dtype=float).tolist()
+    for i, (L0, r) in enumerate(zip(*arm.kinematic_constants)):
+        t1, t2, t3 = tl[3 * i], tl[3 * i + 1], tl[3 * i + 2]
+        # = phi·sinc(phi/2N) (Eq. (3) on the tendon lengths); a few fixed-point steps solve for phi
+        phi_p = math.hypot((t2 + t3 - 2.0 * t1) / (3.0 * r), (t3 - t2) / (_SQRT3 * r))
         phi = phi_p
         for _ in range(6):
-            phi = phi_p / _sinc_f(phi / (2 * n_links))
-        c = _sinc_f(phi / (2 * n_links))
-        out += [t1 / c - L0, t2 / c - L0, t3 / c - L0]
+            x = phi / two_n
+            nxt = phi_p / (math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0)
+            if nxt == phi:      # a fixed point: the remaining steps would return it unchanged
+                break
+            phi = nxt
+        x = phi / two_n
+        c = math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
+        out += (t1 / c - L0, t2 / c - L0, t3 / c - L0)
     return np.array(out)
 
 
@@ -184,3 +191,46 @@ def hermite(p0, t0, p1, t1, h) -> np.ndarray:
     chord; weights h from :func:`hermite_plan`. All (K, 3) but h (K, 4); m."""
     c = np.sqrt(((p1 - p0) ** 2).sum(axis=1))[:, None]
     return h[:, 0:1] * p0 + h[:, 1:2] * c * t0 + h[:, 2:3] * p1 + h[:, 3:4] * c * t1
+
+
+class HermiteSites:
+    """:func:`hermite` of backbone points straight from the disc sites' world poses, for the points of one
+    :func:`hermite_plan` (the read-out of every control step).
+
+    The same arithmetic as :func:`hermite` on the same values (bit for bit), laid out for few numpy calls:
+    the two discs of every point gathered as one (2, K, 3) block each for the centres and the tangents,
+    every product between arrays of one shape (no broadcasting).
+
+    Args:
+        first, second: site ids of the discs before and after each point (K,).  h: the weights (K, 4).
+    """
+
+    def __init__(self, first, second, h):
+        first, second = np.asarray(first, dtype=int), np.asarray(second, dtype=int)
+        self._n = k = len(first)
+        self._sites = np.stack([first, second])                         # (2, K): p0 | p1
+        col = np.array([2, 5, 8])                                         # a disc's z axis: xmat's third column
+        self._z = 9 * self._sites[:, :, None] + col                       # (2, K, 3): t0 | t1 in the flat xmat
+        self._rows = np.broadcast_to(np.repeat(np.arange(k), 3).reshape(k, 3), (2, k, 3)).copy()
+        h = np.asarray(h, dtype=float)
+        wide = [np.repeat(h[:, i:i + 1], 3, axis=1) for i in range(4)]
+        self._hp, self._ht = np.stack([wide[0], wide[2]]), np.stack([wide[1], wide[3]])   # (h00 | h01), (h10 | h11)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __call__(self, site_xpos, site_xmat) -> np.ndarray:
+        """The points (K, 3), m, from ``site_xpos`` (nsite, 3) and ``site_xmat`` (nsite, 9)."""
+        p = site_xpos.take(self._sites, 0)                  # (2, K, 3)
+        t = site_xmat.reshape(-1).take(self._z)             # (2, K, 3)
+        d = p[1] - p[0]
+        d *= d
+        c = d[:, 0] + d[:, 1]                               # the order of numpy's sum over the last axis
+        c += d[:, 2]
+        w = self._ht * np.sqrt(c).take(self._rows)          # h10·c | h11·c, the chord c
+        w *= t
+        p *= self._hp                                       # h00·p0 | h01·p1
+        out = p[0] + w[0]
+        out += p[1]
+        out += w[1]
+        return out
