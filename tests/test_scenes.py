@@ -157,6 +157,12 @@ def test_moving_draws_include_head_on_and_crossing():
     assert kinds == {True, False}
 
 
+def test_slow_moving_draws_stay_at_half_the_tip_speed_or_less():
+    summaries = [scenes.motion_summary(scenes.draw("moving_slow", s)) for s in range(12)]
+    assert all(0.25 - 1e-3 <= m["speed_ratio"] <= 0.5 + 1e-3 for m in summaries)
+    assert {m["head_on"] for m in summaries} == {True, False}
+
+
 @pytest.mark.parametrize("family", scenes.FAMILIES)
 def test_draws_are_task_files(family, tmp_path):
     data = scenes.draw(family, 2, base="planar")

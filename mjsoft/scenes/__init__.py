@@ -4,7 +4,8 @@ Families (docs/benchmark.md): ``plate`` (one plate across the way, tilted 5–40
 and one or two shelves where the bending body sweeps), ``clutter`` (4–12 spheres, capsules and boxes
 around the straight path), ``trap`` (a U channel, a dead-end corridor, a cup or a closed-end tube of 3–5
 boxes, its mouth toward the start), ``moving`` (1–3 obstacles crossing the path or coming head-on at
-0.25–1× the tip's speed), ``noisy`` (clutter seen with 2 mm noise and 50 ms latency); a folder of
+0.25–1× the tip's speed), ``noisy`` (clutter seen with 2 mm noise and 50 ms latency), ``moving_slow``
+(``moving`` with every obstacle at 0.25–0.5× the tip's speed: the speeds the target is set at); a folder of
 task files is a family too (:func:`family_from_folder`).
 
 Feasibility (:mod:`mjsoft.scenes.feasibility`): the goal is the tip of a witness configuration drawn
@@ -32,7 +33,7 @@ from mjsoft.navigation.params import MFIParams
 from mjsoft.scenes.feasibility import GAP, Witness, body_points, check_feasible, clearance, euler_of, frame, rotation
 from mjsoft.tasks import plain
 
-FAMILIES = ("plate", "shelves", "clutter", "trap", "moving", "noisy")
+FAMILIES = ("plate", "shelves", "clutter", "trap", "moving", "noisy", "moving_slow")
 ARM = "sim3"
 DURATION = 60.0            # s
 TIP_SPEED = MFIParams.v_d  # m/s, MFI's default desired tip speed: the moving obstacles' speeds are fractions of it
@@ -112,13 +113,13 @@ def _trap(rng, s0, d, L, e1, e2) -> list[dict]:
     return walls
 
 
-def _moving(rng, s0, d, L, e1, e2):
+def _moving(rng, s0, d, L, e1, e2, speeds=(0.25, 1.0)):
     """1–3 obstacles: crossing the path (linear) where a straight tip would meet them, or head-on
-    (waypoints down the path toward the start, held where they stop)."""
+    (waypoints down the path toward the start, held where they stop), each at ``speeds`` × the tip's."""
     for _ in range(rng.integers(1, 4)):
         def one():
             ob = _convex(rng, s0)
-            speed = rng.uniform(0.25, 1.0) * TIP_SPEED
+            speed = rng.uniform(*speeds) * TIP_SPEED
             u = rng.uniform(0.3, 0.8)
             meet = s0 + u * L * d
             if rng.random() < 0.5:
@@ -139,7 +140,8 @@ def _moving(rng, s0, d, L, e1, e2):
 
 
 _BUILDERS = {"plate": _plate, "shelves": _shelves, "clutter": _clutter, "trap": _trap, "moving": _moving,
-             "noisy": _clutter}
+             "noisy": _clutter,
+             "moving_slow": lambda rng, s0, d, L, e1, e2: _moving(rng, s0, d, L, e1, e2, speeds=(0.25, 0.5))}
 _MIN_COUNT = {"clutter": 4, "noisy": 4}
 _THIN_WALLS = ("plate", "shelves", "trap")    # denser active points: a plate's edge must not pass between two
 
