@@ -57,7 +57,12 @@ class MFIPolicy(ReactivePolicy):
         stuck = prm.follow_stuck <= 0.0 or (t - self._t_ref >= prm.follow_stuck and d_g >= prm.r_gl)
         r = math.inf if r_o is None else math.sqrt(float(r_o @ r_o))
         d = self._d_blocked
-        if r < prm.r_l and r_o[0] * r_g[0] + r_o[1] * r_g[1] + r_o[2] * r_g[2] > 0.0 and (d is not None or stuck):
+        blocks = False
+        if r < prm.r_l:
+            ahead = r_o[0] * r_g[0] + r_o[1] * r_g[1] + r_o[2] * r_g[2]      # r (r_g . n)
+            # blocking: the obstacle lies toward the goal and (follow_between) the goal lies beyond it
+            blocks = ahead > r * r if prm.follow_between else ahead > 0.0
+        if blocks and (d is not None or stuck):
             if d is None:
                 self._t_follow = t
             self._d_blocked = d_g if d is None else min(d, d_g)
