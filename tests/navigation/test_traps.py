@@ -115,3 +115,23 @@ def test_stuck_gate_starts_following_only_after_no_progress_and_the_cap_ends_it(
     pol.reset()
     moving = [pol.tip_field(p + [0.002 * i, 0.0, 0.0], v, goal, blocking)[1]["following"] for i in range(60)]
     assert not any(moving)                                   # 20 mm/s toward the goal: never stuck
+
+
+def test_follow_between_needs_the_goal_beyond_the_obstacle():
+    """With follow_between an obstacle toward the goal blocks only while the goal lies beyond its sensed
+    point: a tip come round to the goal's side of a plate (the goal between it and the plate) heads for
+    the goal; without it the same obstacle counts as blocking."""
+    import numpy as np
+
+    from mjsoft.arm import load_arm
+    from mjsoft.navigation import MFIPolicy
+
+    p, v = np.array([0.0, 0.0, 0.45]), np.array([0.0, 0.02, 0.0])
+    plate = np.array([0.04, 0.0, 0.0])                       # 40 mm ahead, inside r_l
+    beyond, before = np.array([0.2, 0.0, 0.45]), np.array([0.035, 0.01, 0.45])   # the goal past / short of it
+    for between, want_before in ((True, False), (False, True)):
+        params = {"follow_stuck": 0.0, "follow_max": 0.0, "follow_between": between}
+        pol = MFIPolicy(load_arm("sim3"), params=params)
+        assert pol.tip_field(p, v, beyond, plate)[1]["following"]
+        pol.reset()
+        assert pol.tip_field(p, v, before, plate)[1]["following"] is want_before
