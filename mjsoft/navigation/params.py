@@ -203,8 +203,9 @@ class MFIParams(CommonParams):
     follow_max: float = _positive(20.0, zero=True)      # s
     # The follow rule's blocking test (docs/navigation.md "Concave traps: the follow rule"): with
     # follow_between the obstacle blocks only if the goal lies beyond its sensed point (r_g . n > r), so a
-    # tip that has come round to the goal's side stops following. False: any obstacle toward the goal.
-    follow_between: bool = _flag(False)
+    # tip that has come round to the goal's side stops following. False: any obstacle toward the goal (the
+    # follow rule as first shipped).
+    follow_between: bool = _flag(True)
     # Sensing filter (not in the paper, docs/navigation.md "Sensing filter"): only where the task declares
     # noise, latency or dropout, hold, low-pass and gate the sensed points and widen the guard's clearance.
     sense_filter: bool = _flag(False)
