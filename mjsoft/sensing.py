@@ -146,7 +146,6 @@ class ClosestPointSensor:
             closest[3 * k:3 * k + 3] = point
         return np.array(closest).reshape(K, 3), np.array(valid), np.array(dist)
 
-
     def _measured(self, found: dict, points: np.ndarray, measure) -> dict:
         """``found`` {point: (distance, surface point)} as ``measure`` reports it: the distance from the
         measured surface point, with the true side (inside a true obstacle it stays negative)."""

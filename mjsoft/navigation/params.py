@@ -201,7 +201,7 @@ class MFIParams(CommonParams):
     # follow_stuck s; with follow_max > 0 it ends after follow_max s (the stuck clock restarts). 0: off.
     follow_stuck: float = _positive(10.0, zero=True)    # s
     follow_max: float = _positive(20.0, zero=True)      # s
-    # The follow rule's blocking test (docs/navigation.md "Concave traps: the follow rule"): with
+    # The follow rule's blocking test (docs/navigation.md "Concave traps: the blocking test"): with
     # follow_between the obstacle blocks only if the goal lies beyond its sensed point (r_g . n > r), so a
     # tip that has come round to the goal's side stops following. False: any obstacle toward the goal (the
     # follow rule as first shipped).
